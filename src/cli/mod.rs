@@ -1,0 +1,2 @@
+//! Subcommands of the `sphere` binary, one module each.
+pub mod eval;

@@ -1,0 +1,1 @@
+//! Confusion matrix and the official completion metrics (SPEC §7).
