@@ -1,0 +1,90 @@
+//! SemanticKITTI voxel files (SPEC §6): bit-packed `.bin` / `.invalid` / `.occluded`
+//! masks and uint16 `.label` grids.
+//!
+//! Masks are packed 8 voxels a byte, most significant bit first, as `unpack` in
+//! semantic-kitti-api; voxel order is the flat index of [`VoxelGrid`].
+use std::path::Path;
+
+use super::atomic::write_atomic;
+use super::error::{check_size, read_file, DataError};
+use super::grid::VoxelGrid;
+
+/// Unpacks MSB-first bits: bit 7 of byte 0 is voxel 0.
+pub fn unpack_bits(bytes: &[u8]) -> Vec<bool> {
+    bytes
+        .iter()
+        .flat_map(|&b| (0..8).map(move |i| (b >> (7 - i)) & 1 == 1))
+        .collect()
+}
+
+/// Packs bits MSB-first (the inverse of [`unpack_bits`]); a final partial byte is
+/// zero-padded.
+pub fn pack_bits(bits: &[bool]) -> Vec<u8> {
+    bits.chunks(8)
+        .map(|chunk| {
+            chunk
+                .iter()
+                .enumerate()
+                .fold(0u8, |b, (i, &bit)| b | (u8::from(bit) << (7 - i)))
+        })
+        .collect()
+}
+
+/// Bytes of a bit-packed mask over `grid`.
+pub fn packed_len(grid: &VoxelGrid) -> usize {
+    grid.len().div_ceil(8)
+}
+
+/// Reads a bit-packed voxel mask (`.bin`, `.invalid`, `.occluded`) of `grid`'s size
+/// (262,144 bytes for SemanticKITTI).
+pub fn read_mask(path: &Path, grid: &VoxelGrid) -> Result<Vec<bool>, DataError> {
+    let bytes = read_file(path)?;
+    check_size(path, "a bit-packed voxel mask", &bytes, packed_len(grid))?;
+    let mut bits = unpack_bits(&bytes);
+    bits.truncate(grid.len());
+    Ok(bits)
+}
+
+/// Writes a bit-packed voxel mask atomically.
+pub fn write_mask(path: &Path, grid: &VoxelGrid, mask: &[bool]) -> Result<(), DataError> {
+    check_len(path, "mask", mask.len(), grid)?;
+    write_atomic(path, &pack_bits(mask))
+}
+
+/// Reads a voxel `.label` file: uint16 little-endian raw ids, one per voxel
+/// (4,194,304 bytes for SemanticKITTI).
+pub fn read_voxel_labels(path: &Path, grid: &VoxelGrid) -> Result<Vec<u16>, DataError> {
+    let bytes = read_file(path)?;
+    check_size(path, "a uint16 voxel label grid", &bytes, grid.len() * 2)?;
+    Ok(bytes
+        .chunks_exact(2)
+        .map(|b| u16::from_le_bytes([b[0], b[1]]))
+        .collect())
+}
+
+/// Writes a voxel `.label` file (uint16 LE raw ids) atomically.
+pub fn write_voxel_labels(path: &Path, grid: &VoxelGrid, labels: &[u16]) -> Result<(), DataError> {
+    check_len(path, "label grid", labels.len(), grid)?;
+    let bytes: Vec<u8> = labels.iter().flat_map(|l| l.to_le_bytes()).collect();
+    write_atomic(path, &bytes)
+}
+
+/// Number of set voxels in a mask.
+pub fn count_set(mask: &[bool]) -> usize {
+    mask.iter().filter(|&&b| b).count()
+}
+
+fn check_len(path: &Path, what: &str, len: usize, grid: &VoxelGrid) -> Result<(), DataError> {
+    if len == grid.len() {
+        Ok(())
+    } else {
+        Err(DataError::format(
+            path,
+            format!(
+                "refusing to write a {what} of {len} voxels for a {:?} grid ({} voxels)",
+                grid.dims,
+                grid.len()
+            ),
+        ))
+    }
+}

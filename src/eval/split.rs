@@ -1,0 +1,131 @@
+//! Scoring a split laid out as the official completion evaluator expects:
+//! ground truth `GT/sequences/SS/voxels/NNNNNN.{label,invalid}`, predictions
+//! `PRED/sequences/SS/predictions/NNNNNN.label` (uint16 raw ids).
+use std::path::{Path, PathBuf};
+
+use crate::data::voxels::{read_mask, read_voxel_labels};
+use crate::data::{DataError, LabelMap, VoxelGrid};
+
+use super::confusion::{ConfusionMatrix, FrameError};
+
+/// Why a split could not be scored.
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    #[error(transparent)]
+    Data(#[from] DataError),
+    /// A ground-truth frame has no prediction file.
+    #[error("{}: missing prediction for ground truth {} ({missing} of {total} frames have no prediction)", .path.display(), .gt.display())]
+    MissingPrediction {
+        path: PathBuf,
+        gt: PathBuf,
+        missing: usize,
+        total: usize,
+    },
+    /// No ground-truth `.label` file in the given sequences.
+    #[error("{}: no ground-truth voxel .label files", .dir.display())]
+    NoFrames { dir: PathBuf },
+    /// A frame whose arrays do not fit together.
+    #[error("{}: {source}", .path.display())]
+    Frame {
+        path: PathBuf,
+        #[source]
+        source: FrameError,
+    },
+}
+
+/// The files of one frame.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct FrameFiles {
+    /// Sequence directory name, e.g. "08".
+    pub sequence: String,
+    /// Frame name without extension, e.g. "000000".
+    pub frame: String,
+    /// Ground-truth raw labels `.label`.
+    pub gt_label: PathBuf,
+    /// Ground-truth `.invalid` mask.
+    pub gt_invalid: PathBuf,
+    /// Prediction `.label` (raw ids).
+    pub prediction: PathBuf,
+}
+
+/// Lists the frames of `sequences`: every `GT/sequences/SS/voxels/*.label`, sorted,
+/// paired with its prediction. Fails if a sequence has no ground truth or if any
+/// prediction file is missing (naming the first one).
+pub fn list_frames(
+    gt_root: &Path,
+    pred_root: &Path,
+    sequences: &[String],
+) -> Result<Vec<FrameFiles>, EvalError> {
+    let mut frames = Vec::new();
+    for seq in sequences {
+        let voxels = gt_root.join("sequences").join(seq).join("voxels");
+        let entries = std::fs::read_dir(&voxels).map_err(|e| DataError::io(&voxels, e))?;
+        let mut names = Vec::new();
+        for entry in entries {
+            let path = entry.map_err(|e| DataError::io(&voxels, e))?.path();
+            if path.extension().is_some_and(|e| e == "label") {
+                if let Some(stem) = path.file_stem() {
+                    names.push(stem.to_string_lossy().into_owned());
+                }
+            }
+        }
+        if names.is_empty() {
+            return Err(EvalError::NoFrames { dir: voxels });
+        }
+        names.sort();
+        let preds = pred_root.join("sequences").join(seq).join("predictions");
+        frames.extend(names.into_iter().map(|name| FrameFiles {
+            sequence: seq.clone(),
+            gt_label: voxels.join(format!("{name}.label")),
+            gt_invalid: voxels.join(format!("{name}.invalid")),
+            prediction: preds.join(format!("{name}.label")),
+            frame: name,
+        }));
+    }
+    let missing: Vec<&FrameFiles> = frames.iter().filter(|f| !f.prediction.is_file()).collect();
+    if let Some(first) = missing.first() {
+        return Err(EvalError::MissingPrediction {
+            path: first.prediction.clone(),
+            gt: first.gt_label.clone(),
+            missing: missing.len(),
+            total: frames.len(),
+        });
+    }
+    Ok(frames)
+}
+
+/// Adds one frame to `cm`: ground truth through the completion rule, prediction through
+/// `learning_map`, scored where gt != 255 and the voxel is not invalid.
+pub fn add_frame(
+    cm: &mut ConfusionMatrix,
+    files: &FrameFiles,
+    map: &LabelMap,
+    grid: &VoxelGrid,
+) -> Result<(), EvalError> {
+    let gt_raw = read_voxel_labels(&files.gt_label, grid)?;
+    let invalid = read_mask(&files.gt_invalid, grid)?;
+    let pred_raw = read_voxel_labels(&files.prediction, grid)?;
+    let gt = map.to_completion_classes(&gt_raw, &files.gt_label)?;
+    let pred = map.to_classes(&pred_raw, &files.prediction)?;
+    cm.add_frame(&pred, &gt, &invalid)
+        .map_err(|source| EvalError::Frame {
+            path: files.prediction.clone(),
+            source,
+        })
+}
+
+/// Scores every frame into one confusion matrix (never averaging per frame), calling
+/// `on_frame` after each.
+pub fn evaluate_frames(
+    frames: &[FrameFiles],
+    map: &LabelMap,
+    grid: &VoxelGrid,
+    mut on_frame: impl FnMut(&FrameFiles),
+) -> Result<ConfusionMatrix, EvalError> {
+    let mut cm = ConfusionMatrix::new(map.num_classes());
+    for files in frames {
+        add_frame(&mut cm, files, map, grid)?;
+        on_frame(files);
+    }
+    Ok(cm)
+}
