@@ -70,8 +70,10 @@ impl VoxelGrid {
     pub fn voxel_of(&self, p: [f32; 3]) -> Option<usize> {
         let mut c = [0usize; 3];
         for a in 0..3 {
-            let v = ((p[a] - self.origin[a]) / self.voxel_size).floor();
-            if !(v >= 0.0 && v < self.dims[a] as f32) {
+            // f64 so that points near a voxel boundary land where exact arithmetic puts them.
+            let v = ((f64::from(p[a]) - f64::from(self.origin[a])) / f64::from(self.voxel_size))
+                .floor();
+            if !(v >= 0.0 && v < self.dims[a] as f64) {
                 return None;
             }
             c[a] = v as usize;
