@@ -8,3 +8,13 @@
 
 pub mod data;
 pub mod eval;
+pub mod gpu;
+pub mod graph;
+pub mod ops;
+pub mod tensor;
+
+pub use gpu::{GpuContext, GpuOptions};
+pub use graph::{Executor, Graph, ValueId};
+pub use tensor::{DType, HostTensor};
+pub mod backend;
+pub mod selfcheck;

@@ -4,7 +4,11 @@ use clap::{Parser, Subcommand};
 mod cli;
 
 #[derive(Parser, Debug)]
-#[command(name = "sphere", version, about = "SPHERE 3D semantic scene completion on wgpu")]
+#[command(
+    name = "sphere",
+    version,
+    about = "SPHERE 3D semantic scene completion on wgpu"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -12,6 +16,10 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// Show the adapters, the chosen one's features and limits, and run a self-check.
+    Info(cli::info::InfoArgs),
+    /// Benchmarks (`sphere bench kernels`).
+    Bench(cli::bench::BenchArgs),
     /// Score predictions against ground truth with the official metrics.
     Eval(cli::eval::EvalArgs),
 }
@@ -19,6 +27,8 @@ enum Command {
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match &cli.command {
+        Command::Info(args) => cli::info::run(args),
+        Command::Bench(args) => cli::bench::run(args),
         Command::Eval(args) => cli::eval::run(args),
     }
 }

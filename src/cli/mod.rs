@@ -1,2 +1,5 @@
 //! Subcommands of the `sphere` binary, one module each.
+pub mod bench;
+pub mod common;
 pub mod eval;
+pub mod info;

@@ -1,0 +1,96 @@
+// Direct convolution over three spatial axes (a 2D conv has depth 1), fused epilogue
+// y = relu(conv(x) + bias + residual). Weights are laid out [IC, kd, kh, kw, OC4]
+// (OC4 = output channels rounded up to 4) so one vec4 load gives 4 output channels.
+// Each thread computes 4 output channels x 4 consecutive outputs along the last axis.
+// When the input is split into channel parts, later parts add onto the output
+// (accumulate) and only the last applies the epilogue.
+#include "common.wgsl"
+
+struct Params {
+    ic: u32, id: u32, ih: u32, iw: u32,
+    oc: u32, od: u32, oh: u32, ow: u32,
+    kd: u32, kh: u32, kw: u32,
+    sd: u32, sh: u32, sw: u32,
+    pd: u32, ph: u32, pw: u32,
+    oc4: u32,
+    accumulate: u32, epilogue: u32, relu: u32, residual: u32,
+}
+
+@group(0) @binding(0) var<uniform> params: Params;
+@group(0) @binding(1) var<storage, read> x: array<f32>;
+@group(0) @binding(2) var<storage, read> w: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read> bias: array<vec4<f32>>;
+@group(0) @binding(4) var<storage, read> res: array<f32>;
+@group(0) @binding(5) var<storage, read_write> y: array<f32>;
+
+@compute @workgroup_size(WG)
+fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+        @builtin(local_invocation_index) lid: u32) {
+    let t = thread_index(wid, nwg, lid);
+    let owb = (params.ow + 3u) / 4u;
+    let ocb_n = params.oc4 / 4u;
+    let per_oc = params.od * params.oh * owb;
+    if (t >= ocb_n * per_oc) { return; }
+    let ocb = t / per_oc;
+    var r = t % per_oc;
+    let xb = r % owb;
+    r = r / owb;
+    let oy = r % params.oh;
+    let oz = r / params.oh;
+    let x0 = xb * 4u;
+
+    // Input column of each of the 4 outputs at kernel tap 0 (may be negative).
+    let ix0 = vec4<i32>(vec4<u32>(x0, x0 + 1u, x0 + 2u, x0 + 3u) * params.sw) - i32(params.pw);
+    let iw = i32(params.iw);
+
+    var acc0 = vec4<f32>(0.0);
+    var acc1 = vec4<f32>(0.0);
+    var acc2 = vec4<f32>(0.0);
+    var acc3 = vec4<f32>(0.0);
+    let taps = params.kd * params.kh * params.kw;
+    for (var ci = 0u; ci < params.ic; ci++) {
+        for (var a = 0u; a < params.kd; a++) {
+            let iz = i32(oz * params.sd + a) - i32(params.pd);
+            if (iz < 0 || iz >= i32(params.id)) { continue; }
+            for (var b = 0u; b < params.kh; b++) {
+                let iy = i32(oy * params.sh + b) - i32(params.ph);
+                if (iy < 0 || iy >= i32(params.ih)) { continue; }
+                let row = ((ci * params.id + u32(iz)) * params.ih + u32(iy)) * params.iw;
+                let wrow = ((ci * params.kd + a) * params.kh + b) * params.kw;
+                for (var c = 0u; c < params.kw; c++) {
+                    let wv = w[(wrow + c) * ocb_n + ocb];
+                    let ix = ix0 + i32(c);
+                    let inside = (ix >= vec4<i32>(0)) & (ix < vec4<i32>(iw));
+                    let cl = vec4<u32>(clamp(ix, vec4<i32>(0), vec4<i32>(iw - 1)));
+                    let xv = select(vec4<f32>(0.0),
+                                    vec4<f32>(x[row + cl.x], x[row + cl.y], x[row + cl.z], x[row + cl.w]),
+                                    inside);
+                    acc0 += xv.x * wv;
+                    acc1 += xv.y * wv;
+                    acc2 += xv.z * wv;
+                    acc3 += xv.w * wv;
+                }
+            }
+        }
+    }
+    let accs = array<vec4<f32>, 4>(acc0, acc1, acc2, acc3);
+    let plane = params.od * params.oh * params.ow;
+    let b4 = bias[ocb];
+    for (var j = 0u; j < 4u; j++) {
+        let ox = x0 + j;
+        if (ox >= params.ow) { break; }
+        for (var o = 0u; o < 4u; o++) {
+            let oc = ocb * 4u + o;
+            if (oc >= params.oc) { break; }
+            let idx = oc * plane + (oz * params.oh + oy) * params.ow + ox;
+            var v = accs[j][o];
+            if (params.accumulate != 0u) { v += y[idx]; }
+            if (params.epilogue != 0u) {
+                v += b4[o];
+                if (params.residual != 0u) { v += res[idx]; }
+                if (params.relu != 0u) { v = max(v, 0.0); }
+            }
+            y[idx] = v;
+        }
+    }
+}

@@ -1,0 +1,62 @@
+//! Choosing where graphs run: a GPU adapter through wgpu, or the CPU references.
+
+use crate::gpu::{GpuContext, GpuError, GpuOptions};
+use crate::graph::cpu::CpuExecutor;
+use crate::graph::gpu::GpuExecutor;
+use crate::graph::{Executor, Graph, GraphError};
+
+/// What the user asked for (`--backend`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum BackendChoice {
+    /// A GPU adapter if there is one (hardware first, then software), else the CPU.
+    #[default]
+    Auto,
+    /// A GPU adapter or an error.
+    Gpu,
+    /// The plain Rust CPU references.
+    Cpu,
+}
+
+/// An opened backend.
+pub enum Backend {
+    Gpu(GpuContext),
+    Cpu,
+}
+
+impl Backend {
+    /// Opens the backend; `Auto` falls back to the CPU and returns the reason as a
+    /// warning to print.
+    pub fn open(
+        choice: BackendChoice,
+        options: &GpuOptions,
+    ) -> Result<(Self, Option<String>), GpuError> {
+        match choice {
+            BackendChoice::Cpu => Ok((Backend::Cpu, None)),
+            BackendChoice::Gpu => Ok((Backend::Gpu(GpuContext::new(options)?), None)),
+            BackendChoice::Auto => match GpuContext::new(options) {
+                Ok(ctx) => Ok((Backend::Gpu(ctx), None)),
+                Err(e @ GpuError::NoMatchingAdapter { .. }) => Err(e),
+                Err(e) => Ok((
+                    Backend::Cpu,
+                    Some(format!("{e}; falling back to the cpu backend")),
+                )),
+            },
+        }
+    }
+
+    /// An executor for `graph` on this backend.
+    pub fn executor(&self, graph: Graph) -> Result<Executor<'_>, GraphError> {
+        Ok(match self {
+            Backend::Gpu(ctx) => Executor::Gpu(GpuExecutor::new(ctx, graph)?),
+            Backend::Cpu => Executor::Cpu(CpuExecutor::new(graph)?),
+        })
+    }
+
+    /// "llvmpipe (Vulkan)" or "cpu".
+    pub fn name(&self) -> String {
+        match self {
+            Backend::Gpu(ctx) => format!("{} ({:?})", ctx.info.name, ctx.info.backend),
+            Backend::Cpu => "cpu (Rust references)".to_string(),
+        }
+    }
+}

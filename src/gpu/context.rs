@@ -1,0 +1,228 @@
+//! Adapter selection and the device context every kernel runs on.
+//!
+//! Order of preference: an adapter named by `--adapter` / `SPHERE_ADAPTER` /
+//! `WGPU_ADAPTER_NAME` (substring, case-insensitive); otherwise hardware first
+//! (discrete, integrated, virtual) and a software adapter (e.g. Mesa's "llvmpipe")
+//! when no hardware adapter exists. `WGPU_BACKEND` restricts the backends searched.
+
+use std::fmt::Write as _;
+
+use thiserror::Error;
+
+/// Environment variable naming the adapter to use (substring of its name).
+pub const ADAPTER_ENV: &str = "SPHERE_ADAPTER";
+
+/// The Debian/Ubuntu package that provides a software Vulkan adapter.
+pub const SOFTWARE_VULKAN_PACKAGE: &str = "mesa-vulkan-drivers";
+
+/// Errors of adapter and device selection.
+#[derive(Debug, Error)]
+pub enum GpuError {
+    #[error(
+        "no GPU adapter found (searched backends: {backends}); install a Vulkan driver, \
+         e.g. `apt-get install -y {SOFTWARE_VULKAN_PACKAGE}` for the software adapter llvmpipe, \
+         or run with `--backend cpu`"
+    )]
+    NoAdapter { backends: String },
+    #[error("no adapter matches {wanted:?}; available adapters: {available}")]
+    NoMatchingAdapter { wanted: String, available: String },
+    #[error("could not open a device on adapter {adapter:?}: {message}")]
+    RequestDevice { adapter: String, message: String },
+    #[error("GPU buffer readback failed: {0}")]
+    Readback(String),
+    #[error("{0}")]
+    Validation(String),
+}
+
+/// Options for opening a [`GpuContext`].
+#[derive(Clone, Debug, Default)]
+pub struct GpuOptions {
+    /// Substring of the adapter name to pick; falls back to the environment.
+    pub adapter: Option<String>,
+    /// Ask for a smaller max storage binding than the adapter offers (bytes).
+    /// Tests use it to exercise the chunked binding of large tensors cheaply.
+    pub max_storage_binding: Option<u64>,
+}
+
+/// An open device with what we learned about its adapter.
+pub struct GpuContext {
+    pub device: wgpu::Device,
+    pub queue: wgpu::Queue,
+    pub info: wgpu::AdapterInfo,
+    pub features: wgpu::Features,
+    pub limits: wgpu::Limits,
+    /// Compiled pipelines, shared by every executor on this device.
+    pub pipelines: super::pipelines::PipelineCache,
+}
+
+fn device_rank(device_type: wgpu::DeviceType) -> u8 {
+    match device_type {
+        wgpu::DeviceType::DiscreteGpu => 0,
+        wgpu::DeviceType::IntegratedGpu => 1,
+        wgpu::DeviceType::VirtualGpu => 2,
+        wgpu::DeviceType::Other => 3,
+        wgpu::DeviceType::Cpu => 4,
+    }
+}
+
+/// Whether the adapter is a software rasteriser (llvmpipe, SwiftShader, WARP).
+pub fn is_software(info: &wgpu::AdapterInfo) -> bool {
+    info.device_type == wgpu::DeviceType::Cpu
+        || ["llvmpipe", "lavapipe", "swiftshader", "warp"]
+            .iter()
+            .any(|s| info.name.to_lowercase().contains(s))
+}
+
+fn wanted_adapter(options: &GpuOptions) -> Option<String> {
+    options
+        .adapter
+        .clone()
+        .or_else(|| std::env::var(ADAPTER_ENV).ok())
+        .or_else(|| std::env::var("WGPU_ADAPTER_NAME").ok())
+        .filter(|s| !s.trim().is_empty())
+}
+
+/// Lists the adapters this machine offers, best first.
+pub fn list_adapters() -> Vec<wgpu::AdapterInfo> {
+    let (_, adapters) = enumerate();
+    adapters.iter().map(|a| a.get_info()).collect()
+}
+
+fn enumerate() -> (wgpu::Instance, Vec<wgpu::Adapter>) {
+    let desc = wgpu::InstanceDescriptor::new_without_display_handle_from_env();
+    let backends = desc.backends;
+    let instance = wgpu::Instance::new(desc);
+    let mut adapters = pollster::block_on(instance.enumerate_adapters(backends));
+    adapters.sort_by_key(|a| device_rank(a.get_info().device_type));
+    (instance, adapters)
+}
+
+impl GpuContext {
+    /// Opens the best adapter according to `options` (see the module docs).
+    pub fn new(options: &GpuOptions) -> Result<Self, GpuError> {
+        let (_instance, adapters) = enumerate();
+        if adapters.is_empty() {
+            let desc = wgpu::InstanceDescriptor::new_without_display_handle_from_env();
+            return Err(GpuError::NoAdapter {
+                backends: format!("{:?}", desc.backends),
+            });
+        }
+        let adapter = match wanted_adapter(options) {
+            Some(wanted) => {
+                let needle = wanted.to_lowercase();
+                adapters
+                    .into_iter()
+                    .find(|a| a.get_info().name.to_lowercase().contains(&needle))
+                    .ok_or_else(|| GpuError::NoMatchingAdapter {
+                        wanted,
+                        available: list_adapters()
+                            .iter()
+                            .map(|i| format!("{:?} ({:?})", i.name, i.backend))
+                            .collect::<Vec<_>>()
+                            .join(", "),
+                    })?
+            }
+            None => adapters.into_iter().next().expect("non-empty"),
+        };
+        Self::open(adapter, options)
+    }
+
+    fn open(adapter: wgpu::Adapter, options: &GpuOptions) -> Result<Self, GpuError> {
+        let info = adapter.get_info();
+        let offered = adapter.features();
+        let wanted = wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::SHADER_F16;
+        let features = offered & wanted;
+        let mut limits = adapter.limits();
+        if let Some(cap) = options.max_storage_binding {
+            limits.max_storage_buffer_binding_size =
+                limits.max_storage_buffer_binding_size.min(cap);
+        }
+        let desc = wgpu::DeviceDescriptor {
+            label: Some("sphere"),
+            required_features: features,
+            required_limits: limits.clone(),
+            experimental_features: wgpu::ExperimentalFeatures::disabled(),
+            memory_hints: wgpu::MemoryHints::Performance,
+            trace: wgpu::Trace::Off,
+        };
+        let (device, queue) = pollster::block_on(adapter.request_device(&desc)).map_err(|e| {
+            GpuError::RequestDevice {
+                adapter: info.name.clone(),
+                message: e.to_string(),
+            }
+        })?;
+        Ok(Self {
+            device,
+            queue,
+            info,
+            features,
+            limits,
+            pipelines: Default::default(),
+        })
+    }
+
+    /// Largest byte size one storage binding may have on this device.
+    pub fn max_binding(&self) -> u64 {
+        self.limits.max_storage_buffer_binding_size
+    }
+
+    /// Whether per-node GPU times can be measured.
+    pub fn has_timestamps(&self) -> bool {
+        self.features.contains(wgpu::Features::TIMESTAMP_QUERY)
+    }
+
+    /// A multi-line report of the adapter, its features and limits (`sphere info`).
+    pub fn report(&self) -> String {
+        let i = &self.info;
+        let l = &self.limits;
+        let mut s = String::new();
+        let _ = writeln!(s, "adapter      {}", i.name);
+        let _ = writeln!(s, "backend      {:?}", i.backend);
+        let _ = writeln!(
+            s,
+            "device type  {:?}{}",
+            i.device_type,
+            if is_software(i) { " (software)" } else { "" }
+        );
+        let _ = writeln!(s, "driver       {} {}", i.driver, i.driver_info);
+        let _ = writeln!(s, "vendor/id    {:#06x}/{:#06x}", i.vendor, i.device);
+        let _ = writeln!(s, "features     {:?}", self.features);
+        let _ = writeln!(s, "limits");
+        let rows: [(&str, u64); 9] = [
+            ("max_buffer_size", l.max_buffer_size),
+            (
+                "max_storage_buffer_binding_size",
+                l.max_storage_buffer_binding_size,
+            ),
+            (
+                "max_storage_buffers_per_shader_stage",
+                l.max_storage_buffers_per_shader_stage as u64,
+            ),
+            (
+                "max_compute_workgroup_storage_size",
+                l.max_compute_workgroup_storage_size as u64,
+            ),
+            (
+                "max_compute_invocations_per_workgroup",
+                l.max_compute_invocations_per_workgroup as u64,
+            ),
+            (
+                "max_compute_workgroups_per_dimension",
+                l.max_compute_workgroups_per_dimension as u64,
+            ),
+            (
+                "min_storage_buffer_offset_alignment",
+                l.min_storage_buffer_offset_alignment as u64,
+            ),
+            ("max_bind_groups", l.max_bind_groups as u64),
+            (
+                "max_uniform_buffer_binding_size",
+                l.max_uniform_buffer_binding_size,
+            ),
+        ];
+        for (name, value) in rows {
+            let _ = writeln!(s, "  {name:<40} {value}");
+        }
+        s
+    }
+}

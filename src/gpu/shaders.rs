@@ -1,0 +1,116 @@
+//! The WGSL sources in shaders/, embedded at build time, with `#include "file.wgsl"`
+//! lines expanded, and their validation by naga with errors mapped back to the
+//! original file and line.
+
+use std::collections::HashSet;
+
+/// Every shader file, by name. A test checks this list against the directory.
+pub const SOURCES: &[(&str, &str)] = &[
+    ("common.wgsl", include_str!("../../shaders/common.wgsl")),
+    ("unary.wgsl", include_str!("../../shaders/unary.wgsl")),
+    ("binary.wgsl", include_str!("../../shaders/binary.wgsl")),
+    ("affine.wgsl", include_str!("../../shaders/affine.wgsl")),
+    ("matmul.wgsl", include_str!("../../shaders/matmul.wgsl")),
+    (
+        "matmul_vec4.wgsl",
+        include_str!("../../shaders/matmul_vec4.wgsl"),
+    ),
+    ("conv.wgsl", include_str!("../../shaders/conv.wgsl")),
+    (
+        "maxpool2d.wgsl",
+        include_str!("../../shaders/maxpool2d.wgsl"),
+    ),
+    ("max_axis.wgsl", include_str!("../../shaders/max_axis.wgsl")),
+    (
+        "upsample3d.wgsl",
+        include_str!("../../shaders/upsample3d.wgsl"),
+    ),
+    (
+        "layernorm.wgsl",
+        include_str!("../../shaders/layernorm.wgsl"),
+    ),
+    ("softmax.wgsl", include_str!("../../shaders/softmax.wgsl")),
+    ("argmax.wgsl", include_str!("../../shaders/argmax.wgsl")),
+    ("gather.wgsl", include_str!("../../shaders/gather.wgsl")),
+    ("cast.wgsl", include_str!("../../shaders/cast.wgsl")),
+];
+
+/// A shader with its includes expanded, and where each of its lines came from.
+pub struct Expanded {
+    pub code: String,
+    /// (file, 1-based line) of every line of `code`.
+    pub origin: Vec<(String, usize)>,
+}
+
+impl Expanded {
+    /// "file:line" of a 1-based line of the expanded code.
+    pub fn locate(&self, line: usize) -> String {
+        match self.origin.get(line.wrapping_sub(1)) {
+            Some((f, l)) => format!("shaders/{f}:{l}"),
+            None => format!("(expanded line {line})"),
+        }
+    }
+}
+
+/// Looks a shader up by file name.
+pub fn source(name: &str) -> Option<&'static str> {
+    SOURCES.iter().find(|(n, _)| *n == name).map(|(_, s)| *s)
+}
+
+/// Expands `#include "x.wgsl"` lines (each file included at most once).
+pub fn expand(name: &str) -> Result<Expanded, String> {
+    let mut out = Expanded {
+        code: String::new(),
+        origin: Vec::new(),
+    };
+    let mut seen = HashSet::new();
+    expand_into(name, &mut out, &mut seen)?;
+    Ok(out)
+}
+
+fn expand_into(name: &str, out: &mut Expanded, seen: &mut HashSet<String>) -> Result<(), String> {
+    if !seen.insert(name.to_string()) {
+        return Ok(());
+    }
+    let src = source(name).ok_or_else(|| format!("unknown shader {name:?}"))?;
+    for (i, line) in src.lines().enumerate() {
+        if let Some(rest) = line.trim().strip_prefix("#include") {
+            let inc = rest.trim().trim_matches('"');
+            expand_into(inc, out, seen).map_err(|e| format!("shaders/{name}:{}: {e}", i + 1))?;
+        } else {
+            out.code.push_str(line);
+            out.code.push('\n');
+            out.origin.push((name.to_string(), i + 1));
+        }
+    }
+    Ok(())
+}
+
+/// Parses and validates a shader with naga; the error names the file and line.
+pub fn validate(name: &str) -> Result<naga::Module, String> {
+    let exp = expand(name)?;
+    let module = naga::front::wgsl::parse_str(&exp.code).map_err(|e| {
+        let line = e
+            .location(&exp.code)
+            .map(|l| l.line_number as usize)
+            .unwrap_or(0);
+        format!("{}: parse error: {}", exp.locate(line), e.message())
+    })?;
+    let mut validator = naga::valid::Validator::new(
+        naga::valid::ValidationFlags::all(),
+        naga::valid::Capabilities::all(),
+    );
+    validator.validate(&module).map_err(|e| {
+        let line = e
+            .spans()
+            .next()
+            .map(|(span, _)| span.location(&exp.code).line_number as usize)
+            .unwrap_or(0);
+        format!(
+            "{}: validation error: {}",
+            exp.locate(line),
+            e.emit_to_string(&exp.code)
+        )
+    })?;
+    Ok(module)
+}

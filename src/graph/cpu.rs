@@ -1,0 +1,98 @@
+//! The cpu backend: runs a graph through the operators' CPU references.
+
+use std::collections::HashMap;
+use std::time::Instant;
+
+use super::profile::{NodeTime, Profile};
+use super::{Graph, GraphError, ValueId, ValueKind};
+use crate::tensor::HostTensor;
+
+pub struct CpuExecutor {
+    graph: Graph,
+    order: Vec<usize>,
+    last_use: Vec<usize>,
+    profile: Option<Profile>,
+}
+
+impl CpuExecutor {
+    pub fn new(graph: Graph) -> Result<Self, GraphError> {
+        let order = graph.topo_order()?;
+        let mut last_use = vec![0usize; graph.values.len()];
+        for (s, &n) in order.iter().enumerate() {
+            for v in &graph.nodes[n].inputs {
+                last_use[v.0] = s;
+            }
+        }
+        for v in &graph.outputs {
+            last_use[v.0] = usize::MAX;
+        }
+        Ok(Self {
+            graph,
+            order,
+            last_use,
+            profile: None,
+        })
+    }
+
+    pub fn graph(&self) -> &Graph {
+        &self.graph
+    }
+
+    pub fn run(
+        &mut self,
+        inputs: &[(ValueId, &HostTensor)],
+    ) -> Result<Vec<HostTensor>, GraphError> {
+        let inputs = self.graph.check_inputs(inputs)?;
+        let mut live: HashMap<ValueId, HostTensor> =
+            inputs.into_iter().map(|(id, t)| (id, t.clone())).collect();
+        for (i, v) in self.graph.values.iter().enumerate() {
+            if let ValueKind::Const(t) = &v.kind {
+                live.insert(ValueId(i), (**t).clone());
+            }
+        }
+        let mut profile = Profile {
+            nodes: Vec::new(),
+            source: "cpu wall clock",
+        };
+        for (step, &n) in self.order.iter().enumerate() {
+            let node = &self.graph.nodes[n];
+            let start = Instant::now();
+            let outs = {
+                let ins: Vec<&HostTensor> = node.inputs.iter().map(|v| &live[v]).collect();
+                node.op.cpu(&ins)
+            };
+            let seconds = start.elapsed().as_secs_f64();
+            let in_shapes: Vec<&[usize]> = node
+                .inputs
+                .iter()
+                .map(|v| self.graph.values[v.0].shape.as_slice())
+                .collect();
+            let out_shapes: Vec<&[usize]> = outs.iter().map(|t| t.shape.as_slice()).collect();
+            profile.nodes.push(NodeTime {
+                name: node.name.clone(),
+                kind: node.op.kind(),
+                seconds,
+                flops: node.op.flops(&in_shapes, &out_shapes),
+            });
+            for (id, t) in node.outputs.iter().zip(outs) {
+                live.insert(*id, t);
+            }
+            for v in &node.inputs {
+                if self.last_use[v.0] == step {
+                    live.remove(v);
+                }
+            }
+        }
+        self.profile = Some(profile);
+        Ok(self
+            .graph
+            .outputs
+            .iter()
+            .map(|v| live.remove(v).expect("outputs are kept live"))
+            .collect())
+    }
+
+    pub fn profile(&self) -> Option<&Profile> {
+        self.profile.as_ref()
+    }
+}

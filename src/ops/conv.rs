@@ -1,0 +1,276 @@
+//! 2D and 3D convolution with a fused epilogue: bias (folded BatchNorm), optional
+//! residual add, optional ReLU — `y = relu(conv(x) + b + r)`.
+//!
+//! Both dimensionalities run one kernel (shaders/conv.wgsl) over three spatial axes;
+//! a 2D convolution is a 3D one with depth 1. Weights are re-laid out at build time to
+//! `[IC, kd, kh, kw, OC4]` (output channels fastest, padded to a multiple of 4) so a
+//! thread loads the weights of 4 output channels as one vec4. Each thread computes
+//! 4 output channels x 4 consecutive outputs along the last axis.
+//!
+//! Large tensors: input parts (ranges of input channels) are summed into the output
+//! by successive launches; output parts (ranges of output channels) launch separately.
+
+use std::sync::Arc;
+
+use super::launch::{Bind, Launch, TensorDesc};
+use super::{op_err, OpError};
+use crate::tensor::HostTensor;
+
+#[derive(Clone, Debug)]
+pub struct Conv {
+    /// `[OC, IC, kh, kw]` (2D) or `[OC, IC, kd, kh, kw]` (3D), PyTorch layout.
+    pub weight: Arc<HostTensor>,
+    pub bias: Option<Vec<f32>>,
+    /// Per spatial axis.
+    pub stride: Vec<usize>,
+    pub padding: Vec<usize>,
+    pub relu: bool,
+    /// Whether the op takes a second input added before the ReLU.
+    pub residual: bool,
+}
+
+/// Geometry normalised to three spatial axes.
+#[derive(Clone, Copy, Debug)]
+struct Geom {
+    ic: usize,
+    oc: usize,
+    i: [usize; 3],
+    o: [usize; 3],
+    k: [usize; 3],
+    s: [usize; 3],
+    p: [usize; 3],
+}
+
+impl Conv {
+    /// A conv with the same stride and padding on every axis.
+    pub fn new(weight: HostTensor, bias: Option<Vec<f32>>, stride: usize, padding: usize) -> Self {
+        let dims = weight.shape.len().saturating_sub(2);
+        Self {
+            weight: Arc::new(weight),
+            bias,
+            stride: vec![stride; dims],
+            padding: vec![padding; dims],
+            relu: false,
+            residual: false,
+        }
+    }
+    pub fn relu(mut self, on: bool) -> Self {
+        self.relu = on;
+        self
+    }
+    pub fn with_residual(mut self, on: bool) -> Self {
+        self.residual = on;
+        self
+    }
+
+    /// Spatial dimensionality (2 or 3).
+    pub fn dims(&self) -> usize {
+        self.weight.shape.len().saturating_sub(2)
+    }
+
+    pub fn macs_per_output(&self) -> u64 {
+        self.weight.shape[1..].iter().product::<usize>() as u64
+    }
+
+    fn geom(&self, x: &[usize]) -> Result<Geom, OpError> {
+        let d = self.dims();
+        let w = &self.weight.shape;
+        if !(d == 2 || d == 3) || self.stride.len() != d || self.padding.len() != d {
+            return op_err(format!(
+                "conv weight {w:?} with stride {:?} and padding {:?} is not a 2D or 3D conv",
+                self.stride, self.padding
+            ));
+        }
+        if x.len() != d + 1 || x[0] != w[1] {
+            return op_err(format!(
+                "conv{d}d with weight {w:?} takes [{}, ...{d} axes], got {x:?}",
+                w[1]
+            ));
+        }
+        if let Some(b) = &self.bias {
+            if b.len() != w[0] {
+                return op_err(format!(
+                    "conv bias has {} values for {} channels",
+                    b.len(),
+                    w[0]
+                ));
+            }
+        }
+        let lift = |v: &[usize], fill: usize| -> [usize; 3] {
+            if d == 2 {
+                [fill, v[0], v[1]]
+            } else {
+                [v[0], v[1], v[2]]
+            }
+        };
+        let (i, k, s, p) = (
+            lift(&x[1..], 1),
+            lift(&w[2..], 1),
+            lift(&self.stride, 1),
+            lift(&self.padding, 0),
+        );
+        let mut o = [0; 3];
+        for a in 0..3 {
+            if s[a] == 0 || i[a] + 2 * p[a] < k[a] {
+                return op_err(format!(
+                    "conv{d}d: input {x:?} too small for kernel {w:?} with padding {:?}",
+                    self.padding
+                ));
+            }
+            o[a] = (i[a] + 2 * p[a] - k[a]) / s[a] + 1;
+        }
+        Ok(Geom {
+            ic: w[1],
+            oc: w[0],
+            i,
+            o,
+            k,
+            s,
+            p,
+        })
+    }
+
+    pub fn out_shape(&self, x: &[usize]) -> Result<Vec<usize>, OpError> {
+        let g = self.geom(x)?;
+        let mut s = vec![g.oc];
+        s.extend_from_slice(if self.dims() == 2 { &g.o[1..] } else { &g.o });
+        Ok(s)
+    }
+
+    /// CPU reference: direct convolution, zero padding.
+    pub fn cpu(&self, x: &HostTensor, residual: Option<&HostTensor>) -> HostTensor {
+        let g = self.geom(&x.shape).expect("shape checked by the graph");
+        let out_shape = self.out_shape(&x.shape).expect("checked");
+        let (xv, wv) = (x.as_f32(), self.weight.as_f32());
+        let [id, ih, iw] = g.i;
+        let [od, oh, ow] = g.o;
+        let [kd, kh, kw] = g.k;
+        let mut y = vec![0.0f32; g.oc * od * oh * ow];
+        for oc in 0..g.oc {
+            let yc = &mut y[oc * od * oh * ow..(oc + 1) * od * oh * ow];
+            for ic in 0..g.ic {
+                for a in 0..kd {
+                    for b in 0..kh {
+                        for c in 0..kw {
+                            let w = wv[(((oc * g.ic + ic) * kd + a) * kh + b) * kw + c];
+                            for z in 0..od {
+                                let iz = (z * g.s[0] + a) as isize - g.p[0] as isize;
+                                if iz < 0 || iz >= id as isize {
+                                    continue;
+                                }
+                                for yy in 0..oh {
+                                    let iy = (yy * g.s[1] + b) as isize - g.p[1] as isize;
+                                    if iy < 0 || iy >= ih as isize {
+                                        continue;
+                                    }
+                                    let row = ((ic * id + iz as usize) * ih + iy as usize) * iw;
+                                    let out_row = (z * oh + yy) * ow;
+                                    for xx in 0..ow {
+                                        let ix = (xx * g.s[2] + c) as isize - g.p[2] as isize;
+                                        if ix >= 0 && ix < iw as isize {
+                                            yc[out_row + xx] += w * xv[row + ix as usize];
+                                        }
+                                    }
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+            let b = self.bias.as_ref().map_or(0.0, |b| b[oc]);
+            let r = residual.map(|r| &r.as_f32()[oc * od * oh * ow..(oc + 1) * od * oh * ow]);
+            for (i, v) in yc.iter_mut().enumerate() {
+                *v += b + r.map_or(0.0, |r| r[i]);
+                if self.relu {
+                    *v = v.max(0.0);
+                }
+            }
+        }
+        HostTensor::f32(&out_shape, y)
+    }
+
+    /// Weights of input channels `ics` and output channels `ocs` as `[IC, kd, kh, kw, OC4]`.
+    fn pack_weights(
+        &self,
+        g: &Geom,
+        ics: std::ops::Range<usize>,
+        ocs: std::ops::Range<usize>,
+    ) -> Vec<f32> {
+        let taps = g.k[0] * g.k[1] * g.k[2];
+        let oc4 = ocs.len().div_ceil(4) * 4;
+        let w = self.weight.as_f32();
+        let mut packed = vec![0.0f32; ics.len() * taps * oc4];
+        for (li, ic) in ics.clone().enumerate() {
+            for t in 0..taps {
+                for (lo, oc) in ocs.clone().enumerate() {
+                    packed[(li * taps + t) * oc4 + lo] = w[(oc * g.ic + ic) * taps + t];
+                }
+            }
+        }
+        packed
+    }
+
+    pub fn launches(&self, x: &TensorDesc, y: &TensorDesc) -> Result<Vec<Launch>, OpError> {
+        let g = self.geom(&x.shape)?;
+        let mut out = Vec::new();
+        for (po, ocs) in y.parts.iter().enumerate() {
+            let oc4 = ocs.len().div_ceil(4) * 4;
+            let mut bias = vec![0.0f32; oc4];
+            if let Some(b) = &self.bias {
+                bias[..ocs.len()].copy_from_slice(&b[ocs.clone()]);
+            }
+            let bias = Bind::Const(Arc::new(bytemuck::cast_slice(&bias).to_vec()));
+            let n_in = x.parts.len();
+            for (pi, ics) in x.parts.iter().enumerate() {
+                let last = pi + 1 == n_in;
+                let params = [
+                    ics.len() as u32,
+                    g.i[0] as u32,
+                    g.i[1] as u32,
+                    g.i[2] as u32,
+                    ocs.len() as u32,
+                    g.o[0] as u32,
+                    g.o[1] as u32,
+                    g.o[2] as u32,
+                    g.k[0] as u32,
+                    g.k[1] as u32,
+                    g.k[2] as u32,
+                    g.s[0] as u32,
+                    g.s[1] as u32,
+                    g.s[2] as u32,
+                    g.p[0] as u32,
+                    g.p[1] as u32,
+                    g.p[2] as u32,
+                    oc4 as u32,
+                    (pi > 0) as u32,                // accumulate onto the output
+                    last as u32,                    // apply the epilogue
+                    (last && self.relu) as u32,     // relu
+                    (last && self.residual) as u32, // residual
+                ];
+                let packed = self.pack_weights(&g, ics.clone(), ocs.clone());
+                let residual = if self.residual {
+                    Bind::Input { input: 1, part: po }
+                } else {
+                    Bind::Const(Arc::new(vec![0u8; 16]))
+                };
+                let threads =
+                    (oc4 / 4) as u64 * (g.o[0] * g.o[1]) as u64 * g.o[2].div_ceil(4) as u64;
+                out.push(
+                    Launch::new("conv.wgsl", "main", &params)
+                        .bind(Bind::Input { input: 0, part: pi })
+                        .bind(Bind::Const(Arc::new(
+                            bytemuck::cast_slice(&packed).to_vec(),
+                        )))
+                        .bind(bias.clone())
+                        .bind(residual)
+                        .bind(Bind::Output {
+                            output: 0,
+                            part: po,
+                        })
+                        .threads(threads),
+                );
+            }
+        }
+        Ok(out)
+    }
+}

@@ -1,0 +1,128 @@
+//! What an operator asks the GPU executor to run: one or more kernel launches, each
+//! naming its shader, uniform parameters, bindings and the number of threads.
+//!
+//! Ops describe launches in terms of their own inputs, outputs and constant data; the
+//! executor resolves those to buffers, builds bind groups once and replays them.
+
+use std::ops::Range;
+use std::sync::Arc;
+
+use crate::tensor::DType;
+
+/// Threads per workgroup of every kernel (`WG` in shaders/common.wgsl).
+pub const WORKGROUP_SIZE: u32 = 64;
+
+/// A tensor as the executor stores it: a shape, a dtype and its parts. A tensor whose
+/// bytes exceed the device's largest storage binding is stored as several buffers,
+/// each holding a contiguous range of its first axis (rows).
+#[derive(Clone, Debug)]
+pub struct TensorDesc {
+    pub shape: Vec<usize>,
+    pub dtype: DType,
+    pub parts: Vec<Range<usize>>,
+}
+
+impl TensorDesc {
+    pub fn is_single(&self) -> bool {
+        self.parts.len() == 1
+    }
+    /// Elements per row of the first axis.
+    pub fn row_len(&self) -> usize {
+        self.shape.iter().skip(1).product()
+    }
+    pub fn numel(&self) -> usize {
+        self.shape.iter().product()
+    }
+}
+
+/// Splits a tensor's first axis into parts of at most `max_bytes` each.
+/// Returns `None` when a single row is already too large to bind.
+pub fn split_rows(shape: &[usize], dtype: DType, max_bytes: u64) -> Option<Vec<Range<usize>>> {
+    let rows = shape.first().copied().unwrap_or(1).max(1);
+    let row_bytes = shape.iter().skip(1).product::<usize>() as u64 * dtype.size() as u64;
+    let total = row_bytes * rows as u64;
+    if total <= max_bytes || shape.is_empty() {
+        return Some(vec![0..shape.first().copied().unwrap_or(1)]);
+    }
+    // f16 parts must start on a 32-bit word.
+    let mut rows_per_part = (max_bytes / row_bytes.max(1)) as usize;
+    if dtype == DType::F16 && row_bytes % 4 != 0 {
+        rows_per_part -= rows_per_part % 2;
+    }
+    if rows_per_part == 0 {
+        return None;
+    }
+    Some(
+        (0..rows)
+            .step_by(rows_per_part)
+            .map(|s| s..(s + rows_per_part).min(rows))
+            .collect(),
+    )
+}
+
+/// One buffer a launch binds, in binding order after the uniform (binding 0).
+#[derive(Clone, Debug)]
+pub enum Bind {
+    /// Part `part` of the node's input `input`.
+    Input { input: usize, part: usize },
+    /// Part `part` of the node's output `output`.
+    Output { output: usize, part: usize },
+    /// Constant data the op prepared (weights re-laid out for the kernel); uploaded
+    /// once when the executor is built.
+    Const(Arc<Vec<u8>>),
+}
+
+/// One kernel launch.
+#[derive(Clone, Debug)]
+pub struct Launch {
+    /// File name in shaders/, e.g. "conv.wgsl".
+    pub shader: &'static str,
+    pub entry: &'static str,
+    /// Pipeline-overridable constants (`override` in WGSL).
+    pub constants: Vec<(&'static str, f64)>,
+    /// Bytes of the kernel's `Params` uniform (binding 0).
+    pub params: Vec<u8>,
+    pub binds: Vec<Bind>,
+    /// Total threads; the executor rounds up to workgroups and spreads them in 2D.
+    pub threads: u64,
+}
+
+impl Launch {
+    pub fn new(shader: &'static str, entry: &'static str, params: &[u32]) -> Self {
+        let mut bytes: Vec<u8> = bytemuck::cast_slice(params).to_vec();
+        // Uniform structs are padded to 16 bytes.
+        while bytes.len() % 16 != 0 || bytes.is_empty() {
+            bytes.extend_from_slice(&0u32.to_le_bytes());
+        }
+        Self {
+            shader,
+            entry,
+            constants: Vec::new(),
+            params: bytes,
+            binds: Vec::new(),
+            threads: 0,
+        }
+    }
+    pub fn constant(mut self, name: &'static str, value: f64) -> Self {
+        self.constants.push((name, value));
+        self
+    }
+    pub fn bind(mut self, b: Bind) -> Self {
+        self.binds.push(b);
+        self
+    }
+    pub fn threads(mut self, n: u64) -> Self {
+        self.threads = n;
+        self
+    }
+}
+
+/// Little-endian bytes of f32 values, for `Bind::Const`.
+pub fn const_f32(values: &[f32]) -> Bind {
+    Bind::Const(Arc::new(bytemuck::cast_slice(values).to_vec()))
+}
+
+/// Reinterprets an f32 as the u32 a `Params` slot holds.
+pub fn f32_bits(v: f32) -> u32 {
+    v.to_bits()
+}

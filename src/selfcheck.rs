@@ -1,0 +1,129 @@
+//! A small graph touching every operator family, with deterministic inputs: `sphere
+//! info` runs it on the chosen backend (and on the CPU for comparison), and the tests
+//! run it on both backends and twice for determinism.
+
+use std::sync::Arc;
+
+use crate::graph::{Graph, GraphError, ValueId};
+use crate::ops::conv::Conv;
+use crate::ops::elementwise::{BinaryOp, ChannelAffine, UnaryOp};
+use crate::ops::matmul::Linear;
+use crate::ops::pool::MaxPool2d;
+use crate::ops::reduce::LayerNorm;
+use crate::ops::Op;
+use crate::tensor::{DType, HostTensor};
+
+/// Deterministic pseudo-random values in [-1, 1) (SplitMix64).
+pub fn random_values(n: usize, seed: u64) -> Vec<f32> {
+    let mut s = seed;
+    (0..n)
+        .map(|_| {
+            s = s.wrapping_add(0x9E37_79B9_7F4A_7C15);
+            let mut z = s;
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            z ^= z >> 31;
+            ((z >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+        })
+        .collect()
+}
+
+pub fn random_tensor(shape: &[usize], seed: u64) -> HostTensor {
+    HostTensor::f32(shape, random_values(shape.iter().product(), seed))
+}
+
+/// The self-check graph and its inputs: an image path (conv2d 7x7/2, maxpool, 1x1)
+/// and a volume path (conv3d s1/s2 with residual, plane pools, upsampling, softmax,
+/// layernorm, linear, gather, argmax).
+pub fn graph() -> Result<(Graph, Vec<(ValueId, HostTensor)>), GraphError> {
+    let mut g = Graph::new();
+    let image = g.input("image", &[3, 37, 53], DType::F32);
+    let volume = g.input("volume", &[8, 9, 10, 7], DType::F32);
+    let indices = g.input("indices", &[5], DType::U32);
+
+    let stem = Conv::new(
+        random_tensor(&[6, 3, 7, 7], 1),
+        Some(random_values(6, 2)),
+        2,
+        3,
+    )
+    .relu(true);
+    let x = g.add("stem", Op::Conv(stem), &[image])?;
+    let x = g.add(
+        "pool",
+        Op::MaxPool2d(MaxPool2d {
+            kernel: 3,
+            stride: 2,
+            padding: 1,
+        }),
+        &[x],
+    )?;
+    let x = g.add(
+        "proj",
+        Op::Conv(Conv::new(
+            random_tensor(&[5, 6, 1, 1], 3),
+            Some(random_values(5, 4)),
+            1,
+            0,
+        )),
+        &[x],
+    )?;
+    let x = g.add("sig", Op::Unary(UnaryOp::Sigmoid), &[x])?;
+    g.output(x);
+
+    let c1 = Conv::new(
+        random_tensor(&[8, 8, 3, 3, 3], 5),
+        Some(random_values(8, 6)),
+        1,
+        1,
+    )
+    .relu(true);
+    let v = g.add("conv3d", Op::Conv(c1), &[volume])?;
+    let c2 = Conv::new(random_tensor(&[8, 8, 3, 3, 3], 7), None, 1, 1)
+        .relu(true)
+        .with_residual(true);
+    let v = g.add("residual", Op::Conv(c2), &[v, volume])?;
+    let bn = ChannelAffine {
+        scale: random_values(8, 8),
+        shift: random_values(8, 9),
+        relu: false,
+    };
+    let v = g.add("bn", Op::ChannelAffine(bn), &[v])?;
+    let d = g.add(
+        "down",
+        Op::Conv(Conv::new(random_tensor(&[4, 8, 3, 3, 3], 10), None, 2, 1)),
+        &[v],
+    )?;
+    let up = g.add("up", Op::Upsample3d { factor: 2 }, &[d])?;
+    let t = g.add("tanh", Op::Unary(UnaryOp::Tanh), &[up])?;
+    let e = g.add("exp", Op::Unary(UnaryOp::Exp), &[t])?;
+    let m = g.add("mul", Op::Binary(BinaryOp::Mul), &[e, up])?;
+    let s = g.add("softmax", Op::Softmax, &[m])?;
+    let s = g.add("add", Op::Binary(BinaryOp::Add), &[s, m])?;
+    let ln = LayerNorm {
+        weight: random_values(4, 11),
+        bias: random_values(4, 12),
+        eps: 1e-5,
+    };
+    let n = g.add("layernorm", Op::LayerNorm(ln), &[s])?;
+    let plane = g.add("pool_xy", Op::MaxAxis { axis: 3 }, &[v])?;
+    g.output(plane);
+    let a = g.add("relu", Op::Unary(UnaryOp::Relu), &[n])?;
+    let labels = g.add("argmax", Op::Argmax, &[a])?;
+    g.output(labels);
+    let anchors = g.add("gather", Op::GatherColumns, &[v, indices])?;
+    let lin = Linear {
+        weight: Arc::new(random_tensor(&[11, 8], 13)),
+        bias: Some(random_values(11, 14)),
+        relu: false,
+    };
+    let props = g.add("linear", Op::Linear(lin), &[anchors])?;
+    g.output(props);
+
+    let inputs = vec![
+        (image, random_tensor(&[3, 37, 53], 100)),
+        (volume, random_tensor(&[8, 9, 10, 7], 101)),
+        (indices, HostTensor::u32(&[5], vec![0, 629, 17, 3, 400])),
+    ];
+    Ok((g, inputs))
+}

@@ -1,0 +1,282 @@
+//! Parity of every kernel with its CPU reference on llvmpipe (or whatever adapter
+//! is chosen), on odd and round shapes, with poisoned output buffers.
+
+mod common;
+
+use std::sync::Arc;
+
+use common::{check, ctx, run_both_on};
+use sphere::ops::conv::Conv;
+use sphere::ops::elementwise::{BinaryOp, ChannelAffine, UnaryOp};
+use sphere::ops::matmul::Linear;
+use sphere::ops::pool::MaxPool2d;
+use sphere::ops::reduce::LayerNorm;
+use sphere::ops::Op;
+use sphere::selfcheck::{random_tensor, random_values};
+use sphere::{DType, HostTensor};
+
+const ODD: [usize; 3] = [17, 13, 5];
+
+fn scaled(shape: &[usize], seed: u64, scale: f32) -> HostTensor {
+    let t = random_tensor(shape, seed);
+    HostTensor::f32(shape, t.as_f32().iter().map(|v| v * scale).collect())
+}
+
+#[test]
+fn unary_ops() {
+    for op in [UnaryOp::Relu, UnaryOp::Sigmoid, UnaryOp::Tanh, UnaryOp::Exp] {
+        for shape in [&ODD[..], &[4, 64, 64][..]] {
+            let x = scaled(shape, 1, 6.0);
+            check(&format!("{op:?} {shape:?}"), Op::Unary(op), &[x]);
+        }
+    }
+    // tanh must saturate, never give NaN from inf/inf.
+    let x = HostTensor::f32(&[4], vec![-200.0, -30.0, 30.0, 200.0]);
+    let (got, _) = run_both_on(ctx(), Op::Unary(UnaryOp::Tanh), &[x]);
+    assert_eq!(got.as_f32(), &[-1.0, -1.0, 1.0, 1.0]);
+}
+
+#[test]
+fn binary_ops() {
+    for op in [BinaryOp::Add, BinaryOp::Mul] {
+        for shape in [&ODD[..], &[8, 32, 32][..]] {
+            check(
+                &format!("{op:?} {shape:?}"),
+                Op::Binary(op),
+                &[random_tensor(shape, 2), random_tensor(shape, 3)],
+            );
+        }
+    }
+}
+
+#[test]
+fn channel_affine() {
+    for (shape, relu) in [(&ODD[..], false), (&[16, 8, 8, 4][..], true)] {
+        let c = shape[0];
+        let op = Op::ChannelAffine(ChannelAffine {
+            scale: random_values(c, 4),
+            shift: random_values(c, 5),
+            relu,
+        });
+        check(
+            &format!("affine {shape:?} relu={relu}"),
+            op,
+            &[random_tensor(shape, 6)],
+        );
+    }
+}
+
+#[test]
+fn matmul_odd_and_round() {
+    for (m, k, n) in [
+        (17, 13, 5),
+        (1, 1, 1),
+        (33, 64, 20),
+        (64, 64, 64),
+        (5, 7, 128),
+    ] {
+        let a = random_tensor(&[m, k], 7);
+        let b = random_tensor(&[k, n], 8);
+        check(&format!("matmul {m}x{k}x{n}"), Op::MatMul, &[a, b]);
+    }
+}
+
+#[test]
+fn linear_with_bias_and_relu() {
+    for (m, i, o, relu) in [(17, 13, 5, false), (32, 16, 11, true), (64, 128, 20, false)] {
+        let op = Op::Linear(Linear {
+            weight: Arc::new(random_tensor(&[o, i], 9)),
+            bias: Some(random_values(o, 10)),
+            relu,
+        });
+        check(
+            &format!("linear {m}x{i}->{o} relu={relu}"),
+            op,
+            &[random_tensor(&[m, i], 11)],
+        );
+    }
+}
+
+#[test]
+fn conv2d_any_kernel_stride_padding() {
+    // (ic, oc, h, w, k, stride, pad)
+    for (ic, oc, h, w, k, s, p) in [
+        (3, 8, 37, 53, 7, 2, 3), // the ResNet stem
+        (5, 7, 17, 13, 1, 1, 0), // 1x1
+        (6, 5, 17, 13, 3, 1, 1),
+        (4, 9, 16, 16, 3, 2, 1), // stride 2
+        (16, 16, 24, 77, 3, 1, 1),
+        (3, 4, 9, 11, 5, 3, 0),
+    ] {
+        let conv = Conv::new(
+            random_tensor(&[oc, ic, k, k], 12),
+            Some(random_values(oc, 13)),
+            s,
+            p,
+        )
+        .relu(oc % 2 == 1);
+        check(
+            &format!("conv2d {ic}->{oc} {h}x{w} k{k} s{s} p{p}"),
+            Op::Conv(conv),
+            &[random_tensor(&[ic, h, w], 14)],
+        );
+    }
+}
+
+#[test]
+fn conv3d_3x3x3_and_1x1x1() {
+    for (ic, oc, dims, k, s, p) in [
+        (5, 7, [17, 13, 5], 3, 1, 1),
+        (8, 8, [16, 16, 8], 3, 1, 1),
+        (6, 5, [17, 13, 5], 3, 2, 1),
+        (8, 16, [16, 16, 4], 3, 2, 1),
+        (9, 3, [17, 13, 5], 1, 1, 0),
+        (16, 16, [8, 8, 8], 1, 2, 0), // the FPN3D stride-2 shortcut
+    ] {
+        let conv = Conv::new(
+            random_tensor(&[oc, ic, k, k, k], 15),
+            Some(random_values(oc, 16)),
+            s,
+            p,
+        )
+        .relu(true);
+        check(
+            &format!("conv3d {ic}->{oc} {dims:?} k{k} s{s}"),
+            Op::Conv(conv),
+            &[random_tensor(&[ic, dims[0], dims[1], dims[2]], 17)],
+        );
+    }
+}
+
+#[test]
+fn conv3d_residual_epilogue() {
+    let (c, d) = (6, [9, 7, 5]);
+    let conv = Conv::new(
+        random_tensor(&[c, c, 3, 3, 3], 18),
+        Some(random_values(c, 19)),
+        1,
+        1,
+    )
+    .relu(true)
+    .with_residual(true);
+    let x = random_tensor(&[c, d[0], d[1], d[2]], 20);
+    let r = random_tensor(&[c, d[0], d[1], d[2]], 21);
+    check("conv3d residual", Op::Conv(conv), &[x, r]);
+}
+
+#[test]
+fn maxpool2d_3x3_stride2_pad1() {
+    for shape in [[5, 17, 13], [8, 32, 32], [3, 185, 610]] {
+        let op = Op::MaxPool2d(MaxPool2d {
+            kernel: 3,
+            stride: 2,
+            padding: 1,
+        });
+        check(
+            &format!("maxpool {shape:?}"),
+            op,
+            &[random_tensor(&shape, 22)],
+        );
+    }
+}
+
+#[test]
+fn max_over_each_axis() {
+    for axis in 1..4 {
+        for shape in [[5, 17, 13, 5], [8, 16, 16, 4]] {
+            check(
+                &format!("max axis {axis} {shape:?}"),
+                Op::MaxAxis { axis },
+                &[random_tensor(&shape, 23)],
+            );
+        }
+    }
+}
+
+#[test]
+fn trilinear_upsample() {
+    for (shape, u) in [([3, 17, 13, 5], 2), ([2, 8, 8, 4], 4), ([1, 5, 3, 1], 3)] {
+        check(
+            &format!("upsample x{u} {shape:?}"),
+            Op::Upsample3d { factor: u },
+            &[random_tensor(&shape, 24)],
+        );
+    }
+}
+
+#[test]
+fn trilinear_matches_pytorch_by_hand() {
+    // F.interpolate(x, scale_factor=2, mode="trilinear", align_corners=False) of a
+    // [1,1,2,1,1] ramp [0, 1] along x gives [0, 0.25, 0.75, 1] (then repeated in y, z).
+    let x = HostTensor::f32(&[1, 2, 1, 1], vec![0.0, 1.0]);
+    let (got, want) = run_both_on(ctx(), Op::Upsample3d { factor: 2 }, &[x]);
+    let expect = [
+        0.0, 0.0, 0.0, 0.0, 0.25, 0.25, 0.25, 0.25, 0.75, 0.75, 0.75, 0.75, 1.0, 1.0, 1.0, 1.0,
+    ];
+    assert_eq!(want.as_f32(), &expect);
+    assert_eq!(got.as_f32(), &expect);
+}
+
+#[test]
+fn layernorm_over_channels() {
+    for shape in [[17, 13, 5], [32, 16, 16]] {
+        let c = shape[0];
+        let op = Op::LayerNorm(LayerNorm {
+            weight: random_values(c, 25),
+            bias: random_values(c, 26),
+            eps: 1e-5,
+        });
+        check(
+            &format!("layernorm {shape:?}"),
+            op,
+            &[random_tensor(&shape, 27)],
+        );
+    }
+}
+
+#[test]
+fn softmax_over_channels() {
+    for shape in [[17, 13, 5], [3, 32, 32]] {
+        check(
+            &format!("softmax {shape:?}"),
+            Op::Softmax,
+            &[scaled(&shape, 28, 20.0)],
+        );
+    }
+}
+
+#[test]
+fn argmax_over_channels_ties_to_lower() {
+    for shape in [[17, 13, 5], [20, 16, 16]] {
+        let (got, want) = run_both_on(ctx(), Op::Argmax, &[random_tensor(&shape, 29)]);
+        assert_eq!(got, want, "argmax {shape:?}");
+    }
+    // Ties: channels 1 and 3 hold the same maximum -> 1.
+    let x = HostTensor::f32(&[4, 2], vec![0.0, 5.0, 2.0, 5.0, 1.0, 5.0, 2.0, 5.0]);
+    let (got, want) = run_both_on(ctx(), Op::Argmax, &[x]);
+    assert_eq!(want.as_u32(), &[1, 0]);
+    assert_eq!(got.as_u32(), &[1, 0]);
+}
+
+#[test]
+fn gather_columns_transposed() {
+    let x = random_tensor(&[7, 17, 13, 5], 30);
+    let idx = HostTensor::u32(&[6], vec![0, 1104, 3, 3, 1, 5000]); // 5000 is out of range -> 0
+    let (got, want) = run_both_on(ctx(), Op::GatherColumns, &[x.clone(), idx]);
+    assert_eq!(got, want);
+    assert_eq!(got.shape, vec![6, 7]);
+    assert_eq!(got.as_f32()[7], x.as_f32()[1104]);
+    assert!(got.as_f32()[35..].iter().all(|&v| v == 0.0));
+}
+
+#[test]
+fn cast_f32_f16_round_trip() {
+    for n in [17usize * 13 * 5, 64] {
+        let x = scaled(&[n], 31, 100.0);
+        let (half, half_ref) = run_both_on(ctx(), Op::Cast { to: DType::F16 }, &[x.clone()]);
+        assert_eq!(half, half_ref, "f32 -> f16 of {n} values");
+        let (back, back_ref) = run_both_on(ctx(), Op::Cast { to: DType::F32 }, &[half]);
+        assert_eq!(back, back_ref);
+        common::assert_close("f16 round trip", &back, &x, 0.0, 1e-3);
+    }
+}
