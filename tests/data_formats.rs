@@ -282,14 +282,17 @@ fn rgb_and_depth_png_round_trip() {
     let depth = DepthImage {
         width: 3,
         height: 2,
-        metres: vec![0.0, 1.5, 80.0, 12.25, 255.99609375, -1.0],
+        metres: vec![0.0, 1.5, 80.0, 12.25, 65535.0 / 256.0, -1.0],
     };
     let dpath = dir.path().join("depth.png");
     write_depth_png(&dpath, &depth).unwrap();
     let back = read_depth_png(&dpath).unwrap();
     assert_eq!((back.width, back.height), (3, 2));
     // Multiples of 1/256 are exact; negative depth is stored as 0 = no depth.
-    assert_eq!(back.metres, vec![0.0, 1.5, 80.0, 12.25, 255.99609375, 0.0]);
+    assert_eq!(
+        back.metres,
+        vec![0.0, 1.5, 80.0, 12.25, 65535.0 / 256.0, 0.0]
+    );
     let raw = image::open(&dpath).unwrap().into_luma16();
     assert_eq!(raw.get_pixel(1, 0).0, [384]);
 }
@@ -647,14 +650,11 @@ fn kitti360_defaults() {
     // Tr (velodyne -> cam0) composed with cam0 -> velodyne is the identity.
     let tr = calib.tr().unwrap();
     let c2v = sphere::data::calib::to_mat4(kitti360::CAM_TO_VELO);
-    for r in 0..4 {
-        for c in 0..4 {
-            let v: f64 = (0..4).map(|k| tr[r][k] * c2v[k][c]).sum();
-            assert!(
-                (v - f64::from(u8::from(r == c))).abs() < 1e-6,
-                "({r},{c}) = {v}"
-            );
-        }
+    for i in 0..16 {
+        let (r, c) = (i / 4, i % 4);
+        let v: f64 = (0..4).map(|k| tr[r][k] * c2v[k][c]).sum();
+        let identity = if r == c { 1.0 } else { 0.0 };
+        assert!((v - identity).abs() < 1e-6, "({r},{c}) = {v}");
     }
     let twice = invert_rigid(&invert_rigid(&kitti360::CAM_TO_VELO));
     for (a, b) in twice

@@ -125,7 +125,7 @@ pub fn check_records(
     bytes: &[u8],
     record_bytes: usize,
 ) -> Result<usize, DataError> {
-    if bytes.len() % record_bytes == 0 {
+    if bytes.len().is_multiple_of(record_bytes) {
         Ok(bytes.len() / record_bytes)
     } else {
         Err(DataError::Records {
