@@ -9,17 +9,19 @@ use sphere::data::export::{npy_bytes, read_npy, read_ply, write_npy, write_ply, 
 use sphere::data::image::{
     image_size, read_depth_png, read_rgb, write_depth_png, write_rgb_png, DepthImage, RgbImage,
 };
+use sphere::data::layout::frame_name;
 use sphere::data::points::{
     instance_id, occupancy, read_point_labels, read_points, semantic_id, write_point_labels,
     write_points,
 };
 use sphere::data::poses::{read_poses, write_poses};
 use sphere::data::voxels::{
-    count_set, pack_bits, read_mask, read_voxel_labels, unpack_bits, write_mask, write_voxel_labels,
+    count_set, pack_bits, read_completion_target, read_mask, read_voxel_labels, unpack_bits,
+    write_mask, write_prediction, write_voxel_labels,
 };
 use sphere::data::{
-    kitti360, write_atomic, write_atomic_with, DataError, Dataset, VoxelGrid, IGNORE, KITTI360,
-    SEMANTIC_KITTI,
+    kitti360, write_atomic, write_atomic_with, DataError, Dataset, Sequence, VoxelGrid, IGNORE,
+    KITTI360, SEMANTIC_KITTI,
 };
 
 fn data() -> PathBuf {
@@ -783,4 +785,64 @@ fn failed_atomic_write_keeps_the_old_file_and_leaves_no_temp() {
     assert_eq!(names, vec![std::ffi::OsString::from("scores.txt")]);
     write_atomic(&path, b"new").unwrap();
     assert_eq!(std::fs::read(&path).unwrap(), b"new");
+}
+
+// ---------------------------------------------------------------- layout and submission files
+
+#[test]
+fn sequence_layout_points_at_the_real_files() {
+    let seq = Sequence::new(&sk(""), "00");
+    assert_eq!(seq.image(5), sk("sequences/00/image_2/000005.png"));
+    assert!(seq.image(5).is_file() && seq.calib().is_file() && seq.poses().is_file());
+    assert!(seq.velodyne(0).is_file() && seq.point_labels(0).is_file());
+    assert!(seq.voxels(0, "occluded").is_file());
+    assert_eq!(
+        seq.prediction(12),
+        sk("sequences/00/predictions/000012.label")
+    );
+    assert_eq!(frame_name(4070), "004070");
+}
+
+#[test]
+fn predictions_are_written_as_raw_ids_and_targets_read_with_the_completion_rule() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut classes = vec![0u8; GRID.len()];
+    classes[0] = 1;
+    classes[1] = 19;
+    classes[2] = 9;
+    let path = dir.path().join("000000.label");
+    write_prediction(&path, &GRID, &SEMANTIC_KITTI, &classes).unwrap();
+    let raw = read_voxel_labels(&path, &GRID).unwrap();
+    assert_eq!(&raw[..4], &[10, 81, 40, 0]);
+
+    let mut gt = vec![0u16; GRID.len()];
+    gt[0] = 252;
+    gt[1] = 99;
+    gt[2] = 1;
+    write_voxel_labels(&path, &GRID, &gt).unwrap();
+    let target = read_completion_target(&path, &GRID, &SEMANTIC_KITTI).unwrap();
+    assert_eq!(&target[..4], &[1, IGNORE, IGNORE, 0]);
+
+    gt[7] = 300;
+    write_voxel_labels(&path, &GRID, &gt).unwrap();
+    assert_eq!(
+        read_completion_target(&path, &GRID, &SEMANTIC_KITTI)
+            .unwrap_err()
+            .to_string(),
+        format!(
+            "{}: label id 300 is not in the SemanticKITTI label map",
+            path.display()
+        )
+    );
+    classes[3] = 25;
+    let err = write_prediction(&path, &GRID, &SEMANTIC_KITTI, &classes).unwrap_err();
+    assert_eq!(
+        err.to_string(),
+        format!(
+            "{}: class 25 has no raw id (SemanticKITTI has 20 classes)",
+            path.display()
+        )
+    );
+    // The failed write left the previous file in place.
+    assert_eq!(read_voxel_labels(&path, &GRID).unwrap()[7], 300);
 }

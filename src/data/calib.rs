@@ -96,8 +96,11 @@ impl Calib {
     }
 
     /// Intrinsics of camera `cam` (2: left colour) from its projection matrix.
+    ///
+    /// # Panics
+    /// If `cam > 3`.
     pub fn intrinsics(&self, cam: usize) -> Intrinsics {
-        let p = &self.p[cam.min(3)];
+        let p = &self.p[cam];
         Intrinsics {
             fx: p[0][0],
             fy: p[1][1],

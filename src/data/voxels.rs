@@ -8,6 +8,7 @@ use std::path::Path;
 use super::atomic::write_atomic;
 use super::error::{check_size, read_file, DataError};
 use super::grid::VoxelGrid;
+use super::labelmap::LabelMap;
 
 /// Unpacks MSB-first bits: bit 7 of byte 0 is voxel 0.
 pub fn unpack_bits(bytes: &[u8]) -> Vec<bool> {
@@ -67,6 +68,28 @@ pub fn write_voxel_labels(path: &Path, grid: &VoxelGrid, labels: &[u16]) -> Resu
     check_len(path, "label grid", labels.len(), grid)?;
     let bytes: Vec<u8> = labels.iter().flat_map(|l| l.to_le_bytes()).collect();
     write_atomic(path, &bytes)
+}
+
+/// Writes a predicted class grid as the official submission expects: raw ids through
+/// `learning_map_inv`, uint16 LE, atomically. A class >= N is an error.
+pub fn write_prediction(
+    path: &Path,
+    grid: &VoxelGrid,
+    map: &LabelMap,
+    classes: &[u8],
+) -> Result<(), DataError> {
+    let raw = map.to_raw_ids(classes, path)?;
+    write_voxel_labels(path, grid, &raw)
+}
+
+/// Reads a ground-truth voxel `.label` through the completion rule of SPEC §6 (raw 0 ->
+/// 0, other ids of class 0 -> 255); an id not in `map` is an error naming the file.
+pub fn read_completion_target(
+    path: &Path,
+    grid: &VoxelGrid,
+    map: &LabelMap,
+) -> Result<Vec<u8>, DataError> {
+    map.to_completion_classes(&read_voxel_labels(path, grid)?, path)
 }
 
 /// Number of set voxels in a mask.

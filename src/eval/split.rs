@@ -3,7 +3,7 @@
 //! `PRED/sequences/SS/predictions/NNNNNN.label` (uint16 raw ids).
 use std::path::{Path, PathBuf};
 
-use crate::data::voxels::{read_mask, read_voxel_labels};
+use crate::data::voxels::{read_completion_target, read_mask, read_voxel_labels};
 use crate::data::{DataError, LabelMap, VoxelGrid};
 
 use super::confusion::{ConfusionMatrix, FrameError};
@@ -96,16 +96,18 @@ pub fn list_frames(
 
 /// Adds one frame to `cm`: ground truth through the completion rule, prediction through
 /// `learning_map`, scored where gt != 255 and the voxel is not invalid.
+///
+/// A predicted raw id whose class is 0 (e.g. 52, other-structure) counts as empty, as
+/// SPEC §7 says; the official script would map it to 255 and fail on it.
 pub fn add_frame(
     cm: &mut ConfusionMatrix,
     files: &FrameFiles,
     map: &LabelMap,
     grid: &VoxelGrid,
 ) -> Result<(), EvalError> {
-    let gt_raw = read_voxel_labels(&files.gt_label, grid)?;
+    let gt = read_completion_target(&files.gt_label, grid, map)?;
     let invalid = read_mask(&files.gt_invalid, grid)?;
     let pred_raw = read_voxel_labels(&files.prediction, grid)?;
-    let gt = map.to_completion_classes(&gt_raw, &files.gt_label)?;
     let pred = map.to_classes(&pred_raw, &files.prediction)?;
     cm.add_frame(&pred, &gt, &invalid)
         .map_err(|source| EvalError::Frame {
