@@ -19,7 +19,7 @@ pub enum BackendChoice {
 
 /// An opened backend.
 pub enum Backend {
-    Gpu(GpuContext),
+    Gpu(Box<GpuContext>),
     Cpu,
 }
 
@@ -32,9 +32,9 @@ impl Backend {
     ) -> Result<(Self, Option<String>), GpuError> {
         match choice {
             BackendChoice::Cpu => Ok((Backend::Cpu, None)),
-            BackendChoice::Gpu => Ok((Backend::Gpu(GpuContext::new(options)?), None)),
+            BackendChoice::Gpu => Ok((Backend::Gpu(Box::new(GpuContext::new(options)?)), None)),
             BackendChoice::Auto => match GpuContext::new(options) {
-                Ok(ctx) => Ok((Backend::Gpu(ctx), None)),
+                Ok(ctx) => Ok((Backend::Gpu(Box::new(ctx)), None)),
                 Err(e @ GpuError::NoMatchingAdapter { .. }) => Err(e),
                 Err(e) => Ok((
                     Backend::Cpu,
@@ -47,7 +47,7 @@ impl Backend {
     /// An executor for `graph` on this backend.
     pub fn executor(&self, graph: Graph) -> Result<Executor<'_>, GraphError> {
         Ok(match self {
-            Backend::Gpu(ctx) => Executor::Gpu(GpuExecutor::new(ctx, graph)?),
+            Backend::Gpu(ctx) => Executor::Gpu(Box::new(GpuExecutor::new(ctx, graph)?)),
             Backend::Cpu => Executor::Cpu(CpuExecutor::new(graph)?),
         })
     }

@@ -273,7 +273,8 @@ fn gather_columns_transposed() {
 fn cast_f32_f16_round_trip() {
     for n in [17usize * 13 * 5, 64] {
         let x = scaled(&[n], 31, 100.0);
-        let (half, half_ref) = run_both_on(ctx(), Op::Cast { to: DType::F16 }, &[x.clone()]);
+        let (half, half_ref) =
+            run_both_on(ctx(), Op::Cast { to: DType::F16 }, std::slice::from_ref(&x));
         assert_eq!(half, half_ref, "f32 -> f16 of {n} values");
         let (back, back_ref) = run_both_on(ctx(), Op::Cast { to: DType::F32 }, &[half]);
         assert_eq!(back, back_ref);

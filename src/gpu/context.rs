@@ -93,7 +93,14 @@ fn enumerate() -> (wgpu::Instance, Vec<wgpu::Adapter>) {
     let backends = desc.backends;
     let instance = wgpu::Instance::new(desc);
     let mut adapters = pollster::block_on(instance.enumerate_adapters(backends));
-    adapters.sort_by_key(|a| device_rank(a.get_info().device_type));
+    // Hardware before software; among equals, native APIs before OpenGL.
+    adapters.sort_by_key(|a| {
+        let info = a.get_info();
+        (
+            device_rank(info.device_type),
+            info.backend == wgpu::Backend::Gl,
+        )
+    });
     (instance, adapters)
 }
 

@@ -57,26 +57,44 @@ pub fn source(name: &str) -> Option<&'static str> {
     SOURCES.iter().find(|(n, _)| *n == name).map(|(_, s)| *s)
 }
 
+/// Looks up a shader's text by file name.
+pub type Lookup<'a> = &'a dyn Fn(&str) -> Option<String>;
+
+fn embedded(name: &str) -> Option<String> {
+    source(name).map(str::to_string)
+}
+
 /// Expands `#include "x.wgsl"` lines (each file included at most once).
 pub fn expand(name: &str) -> Result<Expanded, String> {
+    expand_with(name, &embedded)
+}
+
+/// Like [`expand`], reading files through `lookup` (tests feed broken shaders).
+pub fn expand_with(name: &str, lookup: Lookup) -> Result<Expanded, String> {
     let mut out = Expanded {
         code: String::new(),
         origin: Vec::new(),
     };
     let mut seen = HashSet::new();
-    expand_into(name, &mut out, &mut seen)?;
+    expand_into(name, lookup, &mut out, &mut seen)?;
     Ok(out)
 }
 
-fn expand_into(name: &str, out: &mut Expanded, seen: &mut HashSet<String>) -> Result<(), String> {
+fn expand_into(
+    name: &str,
+    lookup: Lookup,
+    out: &mut Expanded,
+    seen: &mut HashSet<String>,
+) -> Result<(), String> {
     if !seen.insert(name.to_string()) {
         return Ok(());
     }
-    let src = source(name).ok_or_else(|| format!("unknown shader {name:?}"))?;
+    let src = lookup(name).ok_or_else(|| format!("unknown shader {name:?}"))?;
     for (i, line) in src.lines().enumerate() {
         if let Some(rest) = line.trim().strip_prefix("#include") {
             let inc = rest.trim().trim_matches('"');
-            expand_into(inc, out, seen).map_err(|e| format!("shaders/{name}:{}: {e}", i + 1))?;
+            expand_into(inc, lookup, out, seen)
+                .map_err(|e| format!("shaders/{name}:{}: {e}", i + 1))?;
         } else {
             out.code.push_str(line);
             out.code.push('\n');
@@ -88,7 +106,12 @@ fn expand_into(name: &str, out: &mut Expanded, seen: &mut HashSet<String>) -> Re
 
 /// Parses and validates a shader with naga; the error names the file and line.
 pub fn validate(name: &str) -> Result<naga::Module, String> {
-    let exp = expand(name)?;
+    validate_with(name, &embedded)
+}
+
+/// Like [`validate`], reading files through `lookup`.
+pub fn validate_with(name: &str, lookup: Lookup) -> Result<naga::Module, String> {
+    let exp = expand_with(name, lookup)?;
     let module = naga::front::wgsl::parse_str(&exp.code).map_err(|e| {
         let line = e
             .location(&exp.code)

@@ -241,7 +241,7 @@ impl Graph {
 
 /// One executor over either backend.
 pub enum Executor<'c> {
-    Gpu(gpu::GpuExecutor<'c>),
+    Gpu(Box<gpu::GpuExecutor<'c>>),
     Cpu(cpu::CpuExecutor),
 }
 

@@ -42,11 +42,11 @@ pub fn split_rows(shape: &[usize], dtype: DType, max_bytes: u64) -> Option<Vec<R
     let row_bytes = shape.iter().skip(1).product::<usize>() as u64 * dtype.size() as u64;
     let total = row_bytes * rows as u64;
     if total <= max_bytes || shape.is_empty() {
-        return Some(vec![0..shape.first().copied().unwrap_or(1)]);
+        return Some(std::iter::once(0..shape.first().copied().unwrap_or(1)).collect());
     }
     // f16 parts must start on a 32-bit word.
     let mut rows_per_part = (max_bytes / row_bytes.max(1)) as usize;
-    if dtype == DType::F16 && row_bytes % 4 != 0 {
+    if dtype == DType::F16 && !row_bytes.is_multiple_of(4) {
         rows_per_part -= rows_per_part % 2;
     }
     if rows_per_part == 0 {
@@ -91,7 +91,7 @@ impl Launch {
     pub fn new(shader: &'static str, entry: &'static str, params: &[u32]) -> Self {
         let mut bytes: Vec<u8> = bytemuck::cast_slice(params).to_vec();
         // Uniform structs are padded to 16 bytes.
-        while bytes.len() % 16 != 0 || bytes.is_empty() {
+        while !bytes.len().is_multiple_of(16) || bytes.is_empty() {
             bytes.extend_from_slice(&0u32.to_le_bytes());
         }
         Self {

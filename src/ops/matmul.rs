@@ -53,7 +53,7 @@ fn launches(
     bias: Option<Bind>,
     relu: bool,
 ) -> Vec<Launch> {
-    let vec4 = k % 4 == 0 && n % 4 == 0;
+    let vec4 = k.is_multiple_of(4) && n.is_multiple_of(4);
     let shader = if vec4 {
         "matmul_vec4.wgsl"
     } else {

@@ -71,3 +71,18 @@ pub fn check(label: &str, op: Op, inputs: &[HostTensor]) -> f32 {
     let (got, want) = run_both_on(ctx(), op, inputs);
     assert_close(label, &got, &want, 1e-5, 1e-5)
 }
+
+/// Dispatches one run of a one-node graph of `op` records on `ctx`.
+pub fn dispatches(ctx: &GpuContext, op: Op, inputs: &[HostTensor]) -> usize {
+    let mut g = Graph::new();
+    let ids: Vec<_> = inputs
+        .iter()
+        .enumerate()
+        .map(|(i, t)| g.input(&format!("in{i}"), &t.shape, t.dtype()))
+        .collect();
+    let y = g.add("op", op, &ids).expect("valid op");
+    g.output(y);
+    GpuExecutor::new(ctx, g)
+        .expect("gpu executor")
+        .dispatch_count()
+}

@@ -1,0 +1,242 @@
+//! The graph executor: determinism, GPU vs cpu backend, memory planning, profiling,
+//! tensors larger than one storage binding, and errors that name the culprit.
+
+mod common;
+
+use std::sync::Arc;
+
+use common::{assert_close, ctx, run_both_on, small_binding_ctx};
+use sphere::graph::cpu::CpuExecutor;
+use sphere::graph::gpu::GpuExecutor;
+use sphere::graph::GraphError;
+use sphere::ops::conv::Conv;
+use sphere::ops::elementwise::{BinaryOp, ChannelAffine, UnaryOp};
+use sphere::ops::matmul::Linear;
+use sphere::ops::Op;
+use sphere::selfcheck::{self, random_tensor, random_values};
+use sphere::tensor::TensorData;
+use sphere::{DType, Graph, HostTensor};
+
+fn outputs_bytes(out: &[HostTensor]) -> Vec<Vec<u8>> {
+    out.iter().map(|t| t.to_bytes()).collect()
+}
+
+#[test]
+fn same_graph_twice_gives_identical_bytes() {
+    let (graph, inputs) = selfcheck::graph().unwrap();
+    let refs: Vec<_> = inputs.iter().map(|(id, t)| (*id, t)).collect();
+    let mut a = GpuExecutor::new(ctx(), graph.clone()).unwrap();
+    let first = outputs_bytes(&a.run(&refs).unwrap());
+    let second = outputs_bytes(&a.run(&refs).unwrap());
+    let mut b = GpuExecutor::new(ctx(), graph).unwrap();
+    let third = outputs_bytes(&b.run(&refs).unwrap());
+    assert_eq!(first, second, "two runs of one executor differ");
+    assert_eq!(first, third, "two executors differ");
+}
+
+#[test]
+fn cpu_backend_matches_gpu_on_the_selfcheck_graph() {
+    let (graph, inputs) = selfcheck::graph().unwrap();
+    let refs: Vec<_> = inputs.iter().map(|(id, t)| (*id, t)).collect();
+    let gpu = GpuExecutor::new(ctx(), graph.clone())
+        .unwrap()
+        .run(&refs)
+        .unwrap();
+    let cpu = CpuExecutor::new(graph.clone()).unwrap().run(&refs).unwrap();
+    for ((v, g), c) in graph.outputs.iter().zip(&gpu).zip(&cpu) {
+        let name = &graph.value(*v).name;
+        match (&g.data, &c.data) {
+            (TensorData::U32(a), TensorData::U32(b)) => {
+                assert_eq!(a, b, "{name}");
+                println!("{name}: labels equal");
+            }
+            _ => {
+                assert_close(name, g, c, 1e-4, 1e-3);
+            }
+        }
+    }
+}
+
+#[test]
+fn planner_reuses_buffers_without_overlap() {
+    let (graph, _) = selfcheck::graph().unwrap();
+    let exec = GpuExecutor::new(ctx(), graph.clone()).unwrap();
+    let plan = exec.memory_plan();
+    println!(
+        "planned {} bytes in {} slots vs naive {} bytes; constants {} bytes",
+        plan.planned_bytes(),
+        plan.slot_bytes.len(),
+        plan.naive_bytes(),
+        exec.const_bytes()
+    );
+    assert!(plan.planned_bytes() < plan.naive_bytes());
+    assert!(plan.slot_bytes.len() < plan.requests.len());
+    for (i, a) in plan.requests.iter().enumerate() {
+        assert!(plan.slot_bytes[plan.slot_of[i]] >= a.bytes);
+        for (j, b) in plan.requests.iter().enumerate().skip(i + 1) {
+            if plan.slot_of[i] == plan.slot_of[j] {
+                let disjoint = a.last < b.first || b.last < a.first;
+                assert!(disjoint, "{:?} and {:?} share a slot while both live", a, b);
+            }
+        }
+    }
+}
+
+#[test]
+fn topological_order_respects_dependencies() {
+    let (graph, _) = selfcheck::graph().unwrap();
+    let order = graph.topo_order().unwrap();
+    assert_eq!(order.len(), graph.nodes.len());
+    let pos: Vec<usize> = (0..order.len())
+        .map(|n| order.iter().position(|&o| o == n).unwrap())
+        .collect();
+    for (n, node) in graph.nodes.iter().enumerate() {
+        for v in &node.inputs {
+            if let sphere::graph::ValueKind::Computed { node: p } = graph.value(*v).kind {
+                assert!(
+                    pos[p] < pos[n],
+                    "{} runs before its input {}",
+                    node.name,
+                    graph.nodes[p].name
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn per_node_gpu_times_when_supported() {
+    let (graph, inputs) = selfcheck::graph().unwrap();
+    let refs: Vec<_> = inputs.iter().map(|(id, t)| (*id, t)).collect();
+    let mut exec = GpuExecutor::new(ctx(), graph.clone()).unwrap();
+    exec.run(&refs).unwrap();
+    match exec.profile() {
+        Some(p) => {
+            print!("{}", p.table());
+            assert_eq!(p.nodes.len(), graph.nodes.len());
+            assert!(p.total_seconds() > 0.0);
+            assert!(p.nodes.iter().any(|n| n.kind == "conv3d" && n.flops > 0));
+        }
+        None => assert!(
+            !ctx().has_timestamps(),
+            "timestamps supported but no profile"
+        ),
+    }
+    // Profiling off gives the same bytes.
+    let with = outputs_bytes(&exec.run(&refs).unwrap());
+    exec.set_profiling(false);
+    assert_eq!(with, outputs_bytes(&exec.run(&refs).unwrap()));
+}
+
+#[test]
+fn tensor_over_the_real_binding_limit() {
+    // 34 x 1024 x 1024 f32 = 136 MiB, over llvmpipe's 128 MiB binding limit.
+    let limit = ctx().max_binding();
+    let rows = (limit / (1024 * 1024 * 4)) as usize + 2;
+    let shape = [rows, 1024, 1024];
+    let mut g = Graph::new();
+    let a = g.input("a", &shape, DType::F32);
+    let b = g.input("b", &shape, DType::F32);
+    let s = g.add("add", Op::Binary(BinaryOp::Add), &[a, b]).unwrap();
+    let affine = ChannelAffine {
+        scale: random_values(rows, 1),
+        shift: random_values(rows, 2),
+        relu: false,
+    };
+    let s = g.add("affine", Op::ChannelAffine(affine), &[s]).unwrap();
+    let y = g.add("relu", Op::Unary(UnaryOp::Relu), &[s]).unwrap();
+    g.output(y);
+    let ta = random_tensor(&shape, 3);
+    let tb = random_tensor(&shape, 4);
+    let refs = [(a, &ta), (b, &tb)];
+    let mut exec = GpuExecutor::new(ctx(), g.clone()).unwrap();
+    println!(
+        "{} bytes per tensor, limit {limit}, {} dispatches",
+        4 * rows * 1024 * 1024,
+        exec.dispatch_count()
+    );
+    assert!(
+        exec.dispatch_count() >= 6,
+        "each op should run in at least two parts"
+    );
+    let got = exec.run(&refs).unwrap().remove(0);
+    let want = CpuExecutor::new(g).unwrap().run(&refs).unwrap().remove(0);
+    assert_close("136 MiB add+affine+relu", &got, &want, 1e-6, 1e-6);
+}
+
+#[test]
+fn split_conv_matmul_linear_under_a_lowered_binding_limit() {
+    let small = small_binding_ctx(16 * 1024);
+    // conv3d: 12 input channels x 504 voxels (24 KiB) -> 2 input parts; 10 output channels.
+    let conv = Conv::new(
+        random_tensor(&[10, 12, 3, 3, 3], 5),
+        Some(random_values(10, 6)),
+        1,
+        1,
+    )
+    .relu(true)
+    .with_residual(true);
+    let conv_inputs = [
+        random_tensor(&[12, 9, 8, 7], 7),
+        random_tensor(&[10, 9, 8, 7], 8),
+    ];
+    // 2 input parts x 2 output parts (10 channels x 2 KiB = 20 KiB).
+    assert_eq!(
+        common::dispatches(&small, Op::Conv(conv.clone()), &conv_inputs),
+        4
+    );
+    let (got, want) = run_both_on(&small, Op::Conv(conv), &conv_inputs);
+    assert_close("split conv3d + residual", &got, &want, 1e-5, 1e-5);
+    let conv = Conv::new(random_tensor(&[9, 13, 3, 3], 9), None, 2, 1);
+    let (got, want) = run_both_on(&small, Op::Conv(conv), &[random_tensor(&[13, 31, 29], 10)]);
+    assert_close("split conv2d stride 2", &got, &want, 1e-5, 1e-5);
+    let mm = [random_tensor(&[300, 20], 11), random_tensor(&[20, 36], 12)];
+    assert!(common::dispatches(&small, Op::MatMul, &mm) >= 3);
+    let (got, want) = run_both_on(&small, Op::MatMul, &mm);
+    assert_close("split matmul", &got, &want, 1e-5, 1e-5);
+    let lin = Linear {
+        weight: Arc::new(random_tensor(&[17, 13], 13)),
+        bias: Some(random_values(17, 14)),
+        relu: true,
+    };
+    let (got, want) = run_both_on(&small, Op::Linear(lin), &[random_tensor(&[401, 13], 15)]);
+    assert_close("split linear", &got, &want, 1e-5, 1e-5);
+    // An op that cannot split says so and names the node.
+    let mut g = Graph::new();
+    let x = g.input("x", &[3, 40, 40], DType::F32);
+    let y = g.add("big_softmax", Op::Softmax, &[x]).unwrap();
+    g.output(y);
+    let err = GpuExecutor::new(&small, g)
+        .err()
+        .expect("softmax over 16 KiB must fail")
+        .to_string();
+    assert!(
+        err.contains("big_softmax") && err.contains("largest storage binding"),
+        "{err}"
+    );
+}
+
+#[test]
+fn errors_name_the_node_or_input() {
+    let mut g = Graph::new();
+    let x = g.input("image", &[3, 8, 8], DType::F32);
+    let conv = Conv::new(random_tensor(&[4, 5, 3, 3], 1), None, 1, 1);
+    let err = g
+        .add("image.stem.conv", Op::Conv(conv), &[x])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("image.stem.conv") && err.contains("[3, 8, 8]"),
+        "{err}"
+    );
+
+    let y = g.add("relu", Op::Unary(UnaryOp::Relu), &[x]).unwrap();
+    g.output(y);
+    let mut exec = CpuExecutor::new(g.clone()).unwrap();
+    let wrong = HostTensor::zeros(&[3, 8, 9], DType::F32);
+    let err = exec.run(&[(x, &wrong)]).unwrap_err();
+    assert!(matches!(err, GraphError::InputMismatch { .. }));
+    assert!(err.to_string().contains("image"), "{err}");
+    let err = exec.run(&[]).unwrap_err().to_string();
+    assert!(err.contains("\"image\" was not supplied"), "{err}");
+}
