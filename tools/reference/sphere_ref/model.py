@@ -310,7 +310,7 @@ class SPHERE(nn.Module):
         images: List[torch.Tensor],
         projections: List[Optional[torch.Tensor]],
         points: Optional[torch.Tensor] = None,
-        stages=None,
+        timings: Optional[Dict[str, float]] = None,
     ) -> Dict[str, torch.Tensor]:
         """One frame.
 
@@ -318,8 +318,18 @@ class SPHERE(nn.Module):
           None when that offset falls before the sequence start.
         projections: per offset a float64 [3, 4] matrix P2 @ T_t (see geometry.py), or None.
         points: [P, >=3] f32 points in the current LiDAR frame, or None (then O = 0).
+        timings: if a dict is given, wall seconds per stage are added to it.
         Returns every stage tensor, batch dimension dropped.
         """
+        import time
+        t_last = [time.perf_counter()]
+
+        def tick(name):
+            if timings is not None:
+                t = time.perf_counter()
+                timings[name] = timings.get(name, 0.0) + t - t_last[0]
+                t_last[0] = t
+
         cfg = self.cfg
         X, Y, Z = cfg.feature_grid
         C, N, K = cfg.channels, cfg.classes, cfg.anchors
@@ -332,6 +342,7 @@ class SPHERE(nn.Module):
         for j, i in enumerate(present):
             f_img[i] = feats[j]
             out[f"F_img.{cfg.frames[i]}"] = feats[j]
+        tick("image encoder")
 
         # 4.2 lifting
         f_lift, fov, counts = geometry.lift(
@@ -339,6 +350,7 @@ class SPHERE(nn.Module):
         out["F_lift"] = f_lift
         out["fov_mask"] = fov
         out["lift_count"] = counts
+        tick("lifting")
 
         # 4.3 depth branch
         occ = geometry.voxelize_points(cfg, points)  # [1, X, Y, Z]
@@ -351,12 +363,14 @@ class SPHERE(nn.Module):
             f3d_in = f_lift
         f3d = self.lift.fuse(f3d_in[None])[0]
         out["F_3D"] = f3d
+        tick("depth branch + fuse")
 
         # 4.4 voxel branch
         vb = self.voxel(f3d[None])
         for k, v in vb.items():
             out[k] = v[0]
         f_voxel = out["F_voxel"]
+        tick("voxel branch")
 
         # 4.4 TPV branch: max pooling, two 2D conv3 per plane
         pool_xy = f3d.amax(dim=3)  # [C, X, Y]  (max over Z)
@@ -376,6 +390,7 @@ class SPHERE(nn.Module):
         out["F_tpv"] = f_tpv
         f_fused = f_voxel + f_tpv
         out["F_fused"] = f_fused
+        tick("TPV branch + aggregation")
 
         # similarity and anchors
         a = f_voxel.reshape(C, -1)
@@ -396,6 +411,7 @@ class SPHERE(nn.Module):
         rot = r / torch.clamp(torch.sqrt((r * r).sum(dim=1, keepdim=True)), min=1e-12)
         opacity = torch.sigmoid(g[:, 10])
         out["G_mean"], out["G_scale"], out["G_rot"], out["G_opacity"] = mean, scale, rot, opacity
+        tick("similarity, top-K, MLP_GS")
 
         # 4.5 PHE
         f_exp = self.ssh.expand(f_anc)  # [K, N * (L+1)^2], class-major
@@ -404,6 +420,7 @@ class SPHERE(nn.Module):
             mean, scale, rot, opacity, f_exp.view(K, N, cfg.sh_coeffs),
             cfg.output_grid, cfg.upsample, cfg.sh_degree)
         out["V_gauss"] = v_gauss
+        tick("SH expansion + splatting")
 
         # voxel head: linear(LayerNorm(up_u(F_fused)))
         up = F.interpolate(f_fused[None], size=tuple(cfg.output_grid), mode="trilinear",
@@ -415,4 +432,5 @@ class SPHERE(nn.Module):
         v_ssc = v_voxel + v_gauss
         out["V_SSC"] = v_ssc
         out["labels"] = torch.argmax(v_ssc, dim=0)  # first maximum = lower class on ties
+        tick("voxel head + argmax")
         return out
