@@ -18,6 +18,8 @@ struct Cli {
 enum Command {
     /// Show the adapters, the chosen one's features and limits, and run a self-check.
     Info(cli::info::InfoArgs),
+    /// Convert a voxel .label file to .npy and/or .ply.
+    Export(cli::export::ExportArgs),
     /// Benchmarks (`sphere bench kernels`).
     Bench(cli::bench::BenchArgs),
     /// Score predictions against ground truth with the official metrics.
@@ -29,6 +31,7 @@ fn main() -> anyhow::Result<()> {
     match &cli.command {
         Command::Info(args) => cli::info::run(args),
         Command::Bench(args) => cli::bench::run(args),
+        Command::Export(args) => cli::export::run(args),
         Command::Eval(args) => cli::eval::run(args),
     }
 }

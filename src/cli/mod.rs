@@ -2,4 +2,5 @@
 pub mod bench;
 pub mod common;
 pub mod eval;
+pub mod export;
 pub mod info;
