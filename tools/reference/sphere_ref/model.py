@@ -17,8 +17,7 @@ import torch.nn.functional as F
 
 from .config import Config
 from . import geometry
-from .sh import sh_basis
-from .splat import splat_gaussians, quat_to_rotmat
+from .splat import splat_gaussians
 
 BN_EPS = 1e-5
 LN_EPS = 1e-5  # head.norm; SPEC says LayerNorm(C) without an eps: PyTorch's default.
