@@ -29,13 +29,10 @@ class Prim:
         self.tint = float(tint)
         sgn = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=np.float64)
         self.corners = self.c + (sgn * self.h) @ self.R.T
-        # sizes used for voxelisation: thin parts still fill one voxel (0.2 m grid)
-        vh = self.h.copy()
-        if kind == BOX:
-            vh = np.maximum(vh, 0.1)
-        else:
-            vh = np.maximum(vh, 0.145)
-        self.vox_h = vh
+        # sizes used for voxelisation: grown by half a voxel (0.2 m grid), so that a voxel
+        # is occupied when the primitive meets the voxel's cube (not only its centre):
+        # every voxel a surface point falls in is labelled, thin poles fill one voxel
+        self.vox_h = self.h + 0.1
 
     # ------------------------------------------------------------------ rays
     def intersect(self, o, d):
@@ -106,10 +103,10 @@ class Prim:
         return t.reshape(shp), nw.reshape(shp + (3,))
 
     # ------------------------------------------------------------- voxels
-    def inside(self, P):
-        """P: (..., 3) map points -> bool (...), with the voxelisation sizes."""
+    def inside(self, P, shrink=0.0):
+        """P: (..., 3) map points -> bool (...), with the voxelisation sizes (less shrink)."""
         pl = (P - self.c) @ self.R
-        h = self.vox_h
+        h = self.vox_h - shrink
         if self.kind == BOX:
             return (np.abs(pl[..., 0]) <= h[0]) & (np.abs(pl[..., 1]) <= h[1]) & (np.abs(pl[..., 2]) <= h[2])
         if self.kind == CYL:

@@ -13,12 +13,13 @@ from __future__ import annotations
 import numpy as np
 
 from .geom import BOX, CYL, ELL, Prim
+from . import kitti
 
 SEG = 20.0
 LANE = 3.5
 PARK_W = 2.3
 CURB = 0.15
-CAM0_HEIGHT = 1.676  # so that the velodyne origin (Tr) is 1.73 m above the road
+VELO_HEIGHT = 1.73  # the velodyne frame is level, 1.73 m above the road (KITTI)
 
 
 class World:
@@ -26,6 +27,8 @@ class World:
         ss = np.random.SeedSequence([int(seed), int(sequence), 7])
         rng = np.random.default_rng(ss)
         self.rng = rng
+        self.Tr = np.eye(4)
+        self.Tr[:3] = kitti.parse_calib(kitti.CALIB_00)["Tr"]
         self.A1 = rng.uniform(2.0, 6.0)
         self.L1 = rng.uniform(280.0, 500.0)
         self.p1 = rng.uniform(0, 2 * np.pi)
@@ -260,15 +263,22 @@ class World:
         self._add(ELL, 70, xr, t, 0, 2 * rz, rc, rc * rng.uniform(0.8, 1.2), rng.uniform(0, 3), ell_z=th + 0.7 * rz)
 
     # ------------------------------------------------------------ frames
-    def ego_cam0(self, f):
-        """4x4 cam0 -> map of frame f (cam0: x right, y down, z forward)."""
-        xr = self.speed * f
+    def ego_velo_at(self, xr):
+        """4x4 velodyne -> map at road position xr of the ego lane: level, 1.73 m high."""
         X, Y, psi = self.to_map(xr, self.ego_t)
-        return cam_pose(X, Y, CAM0_HEIGHT, psi)
+        c, s = np.cos(psi), np.sin(psi)
+        T = np.eye(4)
+        T[:3, 0] = (c, s, 0.0)
+        T[:3, 1] = (-s, c, 0.0)
+        T[:3, 3] = (X, Y, VELO_HEIGHT)
+        return T
 
     def ego_cam0_at(self, xr):
-        X, Y, psi = self.to_map(xr, self.ego_t)
-        return cam_pose(X, Y, CAM0_HEIGHT, psi)
+        """4x4 cam0 -> map (cam0: x right, y down, z forward) = velo pose o inv(Tr)."""
+        return self.ego_velo_at(xr) @ np.linalg.inv(self.Tr)
+
+    def ego_cam0(self, f):
+        return self.ego_cam0_at(self.speed * f)
 
     def prims(self, f, x_centre, back=80.0, ahead=160.0):
         """static prims near x_centre and the dynamic ones at frame f."""
@@ -291,13 +301,3 @@ class World:
                 self._person(x, t, 0.9, 32, dst=out)
             self.rng = saved
         return out
-
-
-def cam_pose(X, Y, Z, psi):
-    c, s = np.cos(psi), np.sin(psi)
-    T = np.eye(4)
-    T[:3, 0] = (s, -c, 0.0)   # cam x (right)
-    T[:3, 1] = (0.0, 0.0, -1.0)  # cam y (down)
-    T[:3, 2] = (c, s, 0.0)    # cam z (forward)
-    T[:3, 3] = (X, Y, Z)
-    return T
