@@ -3,6 +3,7 @@
 import os
 import sys
 
+os.environ.setdefault("OMP_NUM_THREADS", "1")  # single core: numpy BLAS threads off
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 from synth.cli import main  # noqa: E402

@@ -1,5 +1,8 @@
+import os
 import sys
 
-from .cli import main
+os.environ.setdefault("OMP_NUM_THREADS", "1")  # single core: numpy BLAS threads off
+
+from .cli import main  # noqa: E402
 
 sys.exit(main())
