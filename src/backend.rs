@@ -1,5 +1,7 @@
 //! Choosing where graphs run: a GPU adapter through wgpu, or the CPU references.
 
+use std::sync::Arc;
+
 use crate::gpu::{GpuContext, GpuError, GpuOptions};
 use crate::graph::cpu::CpuExecutor;
 use crate::graph::gpu::GpuExecutor;
@@ -19,7 +21,7 @@ pub enum BackendChoice {
 
 /// An opened backend.
 pub enum Backend {
-    Gpu(Box<GpuContext>),
+    Gpu(Arc<GpuContext>),
     Cpu,
 }
 
@@ -32,9 +34,9 @@ impl Backend {
     ) -> Result<(Self, Option<String>), GpuError> {
         match choice {
             BackendChoice::Cpu => Ok((Backend::Cpu, None)),
-            BackendChoice::Gpu => Ok((Backend::Gpu(Box::new(GpuContext::new(options)?)), None)),
+            BackendChoice::Gpu => Ok((Backend::Gpu(Arc::new(GpuContext::new(options)?)), None)),
             BackendChoice::Auto => match GpuContext::new(options) {
-                Ok(ctx) => Ok((Backend::Gpu(Box::new(ctx)), None)),
+                Ok(ctx) => Ok((Backend::Gpu(Arc::new(ctx)), None)),
                 Err(e @ GpuError::NoMatchingAdapter { .. }) => Err(e),
                 Err(e) => Ok((
                     Backend::Cpu,
@@ -45,7 +47,7 @@ impl Backend {
     }
 
     /// An executor for `graph` on this backend.
-    pub fn executor(&self, graph: Graph) -> Result<Executor<'_>, GraphError> {
+    pub fn executor(&self, graph: Graph) -> Result<Executor, GraphError> {
         Ok(match self {
             Backend::Gpu(ctx) => Executor::Gpu(Box::new(GpuExecutor::new(ctx, graph)?)),
             Backend::Cpu => Executor::Cpu(CpuExecutor::new(graph)?),

@@ -17,4 +17,5 @@ pub use gpu::{GpuContext, GpuOptions};
 pub use graph::{Executor, Graph, ValueId};
 pub use tensor::{DType, HostTensor};
 pub mod backend;
+pub mod model;
 pub mod selfcheck;

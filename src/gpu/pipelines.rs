@@ -1,5 +1,10 @@
 //! Compute pipelines, compiled once per (shader, entry point, override constants) and
 //! cached on the context.
+//!
+//! Every shader file gets one explicit bind group layout, derived from its resource
+//! declarations with naga: all entry points of a file share it, so an entry point that
+//! leaves a binding unused still takes the same bind group (auto-derived layouts would
+//! drop that binding).
 
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
@@ -8,22 +13,74 @@ use super::shaders;
 
 type Key = (String, String, Vec<(String, u64)>);
 
+/// A compiled entry point and the layout its bind group must follow.
+#[derive(Clone)]
+pub struct Kernel {
+    pub pipeline: Arc<wgpu::ComputePipeline>,
+    pub layout: Arc<wgpu::BindGroupLayout>,
+}
+
+struct Module {
+    module: wgpu::ShaderModule,
+    bind_layout: Arc<wgpu::BindGroupLayout>,
+    pipeline_layout: wgpu::PipelineLayout,
+}
+
 /// A cache of shader modules and compute pipelines.
 #[derive(Default)]
 pub struct PipelineCache {
-    modules: Mutex<HashMap<String, Arc<wgpu::ShaderModule>>>,
-    pipelines: Mutex<HashMap<Key, Arc<wgpu::ComputePipeline>>>,
+    modules: Mutex<HashMap<String, Arc<Module>>>,
+    pipelines: Mutex<HashMap<Key, Kernel>>,
+}
+
+/// Bind group layout entries of a module's group-0 resources.
+fn layout_entries(module: &naga::Module) -> Result<Vec<wgpu::BindGroupLayoutEntry>, String> {
+    let mut entries = Vec::new();
+    for (_, var) in module.global_variables.iter() {
+        let Some(binding) = &var.binding else {
+            continue;
+        };
+        if binding.group != 0 {
+            return Err(format!(
+                "binding group {} is not supported (use group 0)",
+                binding.group
+            ));
+        }
+        let ty = match var.space {
+            naga::AddressSpace::Uniform => wgpu::BufferBindingType::Uniform,
+            naga::AddressSpace::Storage { access } => wgpu::BufferBindingType::Storage {
+                read_only: !access.contains(naga::StorageAccess::STORE),
+            },
+            other => {
+                return Err(format!(
+                    "resource in address space {other:?} is not supported"
+                ))
+            }
+        };
+        entries.push(wgpu::BindGroupLayoutEntry {
+            binding: binding.binding,
+            visibility: wgpu::ShaderStages::COMPUTE,
+            ty: wgpu::BindingType::Buffer {
+                ty,
+                has_dynamic_offset: false,
+                min_binding_size: None,
+            },
+            count: None,
+        });
+    }
+    entries.sort_by_key(|e| e.binding);
+    Ok(entries)
 }
 
 impl PipelineCache {
-    /// The pipeline for `entry` of `shader` with `constants`, compiling it on first use.
+    /// The kernel for `entry` of `shader` with `constants`, compiling it on first use.
     pub fn get(
         &self,
         device: &wgpu::Device,
         shader: &str,
         entry: &str,
         constants: &[(&str, f64)],
-    ) -> Result<Arc<wgpu::ComputePipeline>, String> {
+    ) -> Result<Kernel, String> {
         let key: Key = (
             shader.to_string(),
             entry.to_string(),
@@ -32,14 +89,14 @@ impl PipelineCache {
                 .map(|(n, v)| (n.to_string(), v.to_bits()))
                 .collect(),
         );
-        if let Some(p) = self.pipelines.lock().expect("cache lock").get(&key) {
-            return Ok(p.clone());
+        if let Some(k) = self.pipelines.lock().expect("cache lock").get(&key) {
+            return Ok(k.clone());
         }
         let module = self.module(device, shader)?;
         let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
             label: Some(&format!("{shader}:{entry}")),
-            layout: None,
-            module: &module,
+            layout: Some(&module.pipeline_layout),
+            module: &module.module,
             entry_point: Some(entry),
             compilation_options: wgpu::PipelineCompilationOptions {
                 constants,
@@ -47,27 +104,43 @@ impl PipelineCache {
             },
             cache: None,
         });
-        let pipeline = Arc::new(pipeline);
+        let kernel = Kernel {
+            pipeline: Arc::new(pipeline),
+            layout: module.bind_layout.clone(),
+        };
         self.pipelines
             .lock()
             .expect("cache lock")
-            .insert(key, pipeline.clone());
-        Ok(pipeline)
+            .insert(key, kernel.clone());
+        Ok(kernel)
     }
 
-    fn module(
-        &self,
-        device: &wgpu::Device,
-        shader: &str,
-    ) -> Result<Arc<wgpu::ShaderModule>, String> {
+    fn module(&self, device: &wgpu::Device, shader: &str) -> Result<Arc<Module>, String> {
         if let Some(m) = self.modules.lock().expect("cache lock").get(shader) {
             return Ok(m.clone());
         }
         let code = shaders::expand(shader)?.code;
-        let module = Arc::new(device.create_shader_module(wgpu::ShaderModuleDescriptor {
+        let parsed = shaders::validate(shader)?;
+        let entries = layout_entries(&parsed).map_err(|e| format!("shaders/{shader}: {e}"))?;
+        let bind_layout = Arc::new(device.create_bind_group_layout(
+            &wgpu::BindGroupLayoutDescriptor {
+                label: Some(shader),
+                entries: &entries,
+            },
+        ));
+        let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
             label: Some(shader),
-            source: wgpu::ShaderSource::Wgsl(code.into()),
-        }));
+            bind_group_layouts: &[Some(&bind_layout)],
+            immediate_size: 0,
+        });
+        let module = Arc::new(Module {
+            module: device.create_shader_module(wgpu::ShaderModuleDescriptor {
+                label: Some(shader),
+                source: wgpu::ShaderSource::Wgsl(code.into()),
+            }),
+            bind_layout,
+            pipeline_layout,
+        });
         self.modules
             .lock()
             .expect("cache lock")

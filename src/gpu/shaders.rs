@@ -33,6 +33,12 @@ pub const SOURCES: &[(&str, &str)] = &[
     ("argmax.wgsl", include_str!("../../shaders/argmax.wgsl")),
     ("gather.wgsl", include_str!("../../shaders/gather.wgsl")),
     ("cast.wgsl", include_str!("../../shaders/cast.wgsl")),
+    ("image.wgsl", include_str!("../../shaders/image.wgsl")),
+    ("lift.wgsl", include_str!("../../shaders/lift.wgsl")),
+    ("tpv.wgsl", include_str!("../../shaders/tpv.wgsl")),
+    ("topk.wgsl", include_str!("../../shaders/topk.wgsl")),
+    ("gaussian.wgsl", include_str!("../../shaders/gaussian.wgsl")),
+    ("head.wgsl", include_str!("../../shaders/head.wgsl")),
 ];
 
 /// A shader with its includes expanded, and where each of its lines came from.

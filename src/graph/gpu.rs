@@ -43,8 +43,8 @@ struct Timestamps {
     readback: Vec<wgpu::Buffer>,
 }
 
-pub struct GpuExecutor<'c> {
-    ctx: &'c GpuContext,
+pub struct GpuExecutor {
+    ctx: Arc<GpuContext>,
     graph: Graph,
     descs: Vec<TensorDesc>,
     plan: MemoryPlan,
@@ -71,9 +71,9 @@ fn op_error(graph: &Graph, node: usize, msg: impl Into<String>) -> GraphError {
     }
 }
 
-impl<'c> GpuExecutor<'c> {
+impl GpuExecutor {
     /// Plans, allocates and records everything a run needs.
-    pub fn new(ctx: &'c GpuContext, graph: Graph) -> Result<Self, GraphError> {
+    pub fn new(ctx: &Arc<GpuContext>, graph: Graph) -> Result<Self, GraphError> {
         let order = graph.topo_order()?;
         let device = &ctx.device;
         let max_binding = ctx.max_binding();
@@ -171,7 +171,7 @@ impl<'c> GpuExecutor<'c> {
                         format!("{} threads is too many for one launch", l.threads),
                     ));
                 }
-                let pipeline = ctx
+                let kernel = ctx
                     .pipelines
                     .get(device, l.shader, l.entry, &l.constants)
                     .map_err(|e| op_error(&graph, n, e))?;
@@ -233,11 +233,11 @@ impl<'c> GpuExecutor<'c> {
                 }
                 let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
                     label: Some(&node.name),
-                    layout: &pipeline.get_bind_group_layout(0),
+                    layout: &kernel.layout,
                     entries: &entries,
                 });
                 dispatches.push(Dispatch {
-                    pipeline,
+                    pipeline: kernel.pipeline,
                     bind_group,
                     groups: (gx as u32, gy as u32),
                 });
@@ -274,7 +274,7 @@ impl<'c> GpuExecutor<'c> {
             .has_timestamps()
             .then(|| make_timestamps(device, steps.len()));
         Ok(Self {
-            ctx,
+            ctx: ctx.clone(),
             graph,
             descs,
             plan,

@@ -240,12 +240,12 @@ impl Graph {
 }
 
 /// One executor over either backend.
-pub enum Executor<'c> {
-    Gpu(Box<gpu::GpuExecutor<'c>>),
+pub enum Executor {
+    Gpu(Box<gpu::GpuExecutor>),
     Cpu(cpu::CpuExecutor),
 }
 
-impl Executor<'_> {
+impl Executor {
     /// Runs the graph once; returns its outputs in `graph.outputs` order.
     pub fn run(
         &mut self,

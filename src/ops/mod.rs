@@ -5,10 +5,16 @@ pub mod cast;
 pub mod conv;
 pub mod elementwise;
 pub mod gather;
+pub mod gaussian;
+pub mod head;
+pub mod image;
 pub mod launch;
+pub mod lift;
 pub mod matmul;
 pub mod pool;
 pub mod reduce;
+pub mod topk;
+pub mod tpv;
 pub mod upsample;
 
 use thiserror::Error;
@@ -57,6 +63,18 @@ pub enum Op {
     GatherColumns,
     /// Converts between f32 and f16.
     Cast { to: DType },
+    /// Crop + ImageNet normalisation of packed RGB pixels (SPEC §4.1).
+    ImageNormalize(image::ImageNormalize),
+    /// FLoSP lifting of image features into the feature grid (SPEC §4.2).
+    Lift(lift::Lift),
+    /// TPV aggregation, fusion and similarity (SPEC §4.4).
+    TpvFuse(tpv::TpvFuse),
+    /// Deterministic top-K indices of a score volume (SPEC §4.4 anchors).
+    TopK(topk::TopK),
+    /// Gaussian mean / scale / rotation / opacity from MLP_GS rows (SPEC §4.4).
+    GaussianParams(gaussian::GaussianParams),
+    /// Voxel head + Gaussian splatting + argmax in one pass (SPEC §4.5).
+    HeadSplat(head::HeadSplat),
 }
 
 impl Op {
@@ -83,14 +101,26 @@ impl Op {
             Op::Argmax => "argmax",
             Op::GatherColumns => "gather",
             Op::Cast { .. } => "cast",
+            Op::ImageNormalize(_) => "image_norm",
+            Op::Lift(_) => "lift",
+            Op::TpvFuse(_) => "tpv_fuse",
+            Op::TopK(_) => "topk",
+            Op::GaussianParams(_) => "gaussians",
+            Op::HeadSplat(_) => "head_splat",
         }
     }
 
     /// Output shapes and dtypes from input shapes and dtypes.
     pub fn infer(&self, ins: &[(&[usize], DType)]) -> Result<Vec<(Vec<usize>, DType)>, OpError> {
         let want = match self {
-            Op::Binary(_) | Op::MatMul | Op::GatherColumns => 2,
+            Op::Binary(_)
+            | Op::MatMul
+            | Op::GatherColumns
+            | Op::Lift(_)
+            | Op::GaussianParams(_) => 2,
             Op::Conv(c) if c.residual => 2,
+            Op::HeadSplat(_) => 3,
+            Op::TpvFuse(_) => 5,
             _ => 1,
         };
         if ins.len() != want {
@@ -194,12 +224,60 @@ impl Op {
                 out(vec![ins[1].0[0], r])
             }
             Op::Cast { to } => cast::out_dtype(ins[0].1, *to).map(|d| vec![(shape0.to_vec(), d)]),
+            Op::ImageNormalize(n) => {
+                if ins[0].1 != DType::U32 {
+                    return op_err("image_norm takes u32 packed RGB pixels");
+                }
+                n.out_shape(shape0).and_then(out)
+            }
+            Op::Lift(l) => {
+                f32_in(0)?;
+                f32_in(1)?;
+                let s = l.shapes(ins[0].0, ins[1].0)?;
+                Ok(vec![(s[0].clone(), DType::F32), (s[1].clone(), DType::U32)])
+            }
+            Op::TpvFuse(t) => {
+                for i in 0..5 {
+                    f32_in(i)?;
+                }
+                let shapes: Vec<&[usize]> = ins.iter().map(|(s, _)| *s).collect();
+                Ok(t.shapes(&shapes)?
+                    .into_iter()
+                    .map(|s| (s, DType::F32))
+                    .collect())
+            }
+            Op::TopK(t) => {
+                f32_in(0)?;
+                let s = t.shapes(shape0)?;
+                Ok(s.into_iter().map(|s| (s, DType::U32)).collect())
+            }
+            Op::GaussianParams(g) => {
+                f32_in(0)?;
+                if ins[1].1 != DType::U32 {
+                    return op_err("gaussian params take u32 anchor indices");
+                }
+                g.shape(shape0, ins[1].0).and_then(out)
+            }
+            Op::HeadSplat(h) => {
+                for i in 0..3 {
+                    f32_in(i)?;
+                }
+                let shapes: Vec<&[usize]> = ins.iter().map(|(s, _)| *s).collect();
+                h.shapes(&shapes)
+            }
         }
     }
 
     /// Runs the CPU reference.
     pub fn cpu(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
         let x = ins[0];
+        match self {
+            Op::Lift(l) => return l.cpu(x, ins[1]),
+            Op::TpvFuse(t) => return t.cpu(ins),
+            Op::TopK(t) => return t.cpu(x),
+            Op::HeadSplat(h) => return h.cpu(x, ins[1], ins[2]),
+            _ => {}
+        }
         vec![match self {
             Op::Unary(u) => elementwise::unary_cpu(*u, x),
             Op::Binary(b) => elementwise::binary_cpu(*b, x, ins[1]),
@@ -215,6 +293,9 @@ impl Op {
             Op::Argmax => reduce::argmax_cpu(x),
             Op::GatherColumns => gather::gather_columns_cpu(x, ins[1]),
             Op::Cast { to } => cast::cast_cpu(x, *to),
+            Op::ImageNormalize(n) => n.cpu(x),
+            Op::GaussianParams(g) => g.cpu(x, ins[1]),
+            Op::Lift(_) | Op::TpvFuse(_) | Op::TopK(_) | Op::HeadSplat(_) => unreachable!(),
         }]
     }
 
@@ -253,6 +334,12 @@ impl Op {
             Op::Argmax => Ok(vec![reduce::channel_launch("argmax", &ins[0].shape)]),
             Op::GatherColumns => Ok(vec![gather::launch(&ins[0].shape, ins[1].shape[0])]),
             Op::Cast { to } => Ok(vec![cast::launch(ins[0].numel(), *to)]),
+            Op::ImageNormalize(n) => Ok(vec![n.launch(&ins[0].shape)]),
+            Op::Lift(l) => Ok(vec![l.launch(&ins[0].shape)]),
+            Op::TpvFuse(t) => Ok(vec![t.launch(&ins[4].shape)]),
+            Op::TopK(t) => Ok(t.launches(ins[0].numel())),
+            Op::GaussianParams(g) => Ok(vec![g.launch(ins[0].shape[0])]),
+            Op::HeadSplat(h) => Ok(h.launches(&ins[0].shape, ins[1].shape[0])),
         }
     }
 

@@ -2,7 +2,7 @@
 //! parity check of a one-node graph against the CPU reference.
 #![allow(dead_code)]
 
-use std::sync::OnceLock;
+use std::sync::{Arc, OnceLock};
 
 use sphere::graph::cpu::CpuExecutor;
 use sphere::graph::gpu::GpuExecutor;
@@ -12,31 +12,38 @@ use sphere::{GpuContext, GpuOptions, Graph, HostTensor};
 /// Poison written into every activation buffer before a run (-12345.0).
 pub const POISON: u32 = 0xC640_E400;
 
-pub fn ctx() -> &'static GpuContext {
-    static CTX: OnceLock<GpuContext> = OnceLock::new();
+pub fn ctx() -> &'static Arc<GpuContext> {
+    static CTX: OnceLock<Arc<GpuContext>> = OnceLock::new();
     CTX.get_or_init(|| {
         if std::env::var_os("XDG_RUNTIME_DIR").is_none() {
             // SAFETY: set once before any other thread reads the environment.
             unsafe { std::env::set_var("XDG_RUNTIME_DIR", std::env::temp_dir()) };
         }
-        GpuContext::new(&GpuOptions::default())
-            .expect("no GPU adapter: install mesa-vulkan-drivers for the software adapter llvmpipe")
+        Arc::new(GpuContext::new(&GpuOptions::default()).expect(
+            "no GPU adapter: install mesa-vulkan-drivers for the software adapter llvmpipe",
+        ))
     })
 }
 
 /// A device whose largest storage binding is `bytes`, to exercise split tensors.
-pub fn small_binding_ctx(bytes: u64) -> GpuContext {
+pub fn small_binding_ctx(bytes: u64) -> Arc<GpuContext> {
     ctx();
-    GpuContext::new(&GpuOptions {
-        max_storage_binding: Some(bytes),
-        ..Default::default()
-    })
-    .expect("device with a lowered binding limit")
+    Arc::new(
+        GpuContext::new(&GpuOptions {
+            max_storage_binding: Some(bytes),
+            ..Default::default()
+        })
+        .expect("device with a lowered binding limit"),
+    )
 }
 
 /// Runs `op` on `inputs` on the GPU (poisoned outputs) and the CPU; returns
 /// (gpu, cpu) outputs.
-pub fn run_both_on(ctx: &GpuContext, op: Op, inputs: &[HostTensor]) -> (HostTensor, HostTensor) {
+pub fn run_both_on(
+    ctx: &Arc<GpuContext>,
+    op: Op,
+    inputs: &[HostTensor],
+) -> (HostTensor, HostTensor) {
     let mut g = Graph::new();
     let ids: Vec<_> = inputs
         .iter()
@@ -73,7 +80,7 @@ pub fn check(label: &str, op: Op, inputs: &[HostTensor]) -> f32 {
 }
 
 /// Dispatches one run of a one-node graph of `op` records on `ctx`.
-pub fn dispatches(ctx: &GpuContext, op: Op, inputs: &[HostTensor]) -> usize {
+pub fn dispatches(ctx: &Arc<GpuContext>, op: Op, inputs: &[HostTensor]) -> usize {
     let mut g = Graph::new();
     let ids: Vec<_> = inputs
         .iter()

@@ -1,0 +1,270 @@
+//! The library entry point: load a config and weights once, then complete frames.
+//!
+//! Two graphs run per frame: the image encoder once per frame offset (its input size
+//! is fixed by the config's crop), and the scene graph (lifting to labels). Both are
+//! planned, compiled and uploaded once when the engine is built.
+
+use std::collections::BTreeMap;
+
+use thiserror::Error;
+
+use super::build::Builder;
+use super::config::Config;
+use super::frame::{occupancy, projection_tensor, FrameInput};
+use super::weights::{Weights, WeightsError};
+use super::{image, lift, phe, sgi, tpv, voxel};
+use crate::backend::Backend;
+use crate::graph::profile::Profile;
+use crate::graph::{Executor, Graph, GraphError, ValueId};
+use crate::ops::gaussian::GAUSSIAN_LEN;
+use crate::ops::image::pack_rgb;
+use crate::tensor::{DType, HostTensor, TensorData};
+
+#[derive(Debug, Error)]
+pub enum EngineError {
+    #[error(transparent)]
+    Graph(#[from] GraphError),
+    #[error(transparent)]
+    Weights(#[from] WeightsError),
+    #[error("bad frame input: {0}")]
+    Input(String),
+}
+
+/// Choices made when the engine is built.
+#[derive(Clone, Copy, Debug)]
+pub struct EngineOptions {
+    /// Read back every stage tensor (SPEC names) with each prediction: for tests and
+    /// debugging; costs memory (no buffer reuse across stages) and time.
+    pub keep_stages: bool,
+    /// Add the Gaussians' logits to the voxel head's (off: V_voxel alone, an ablation).
+    pub with_gaussians: bool,
+}
+
+impl Default for EngineOptions {
+    fn default() -> Self {
+        Self {
+            keep_stages: false,
+            with_gaussians: true,
+        }
+    }
+}
+
+/// One frame's result.
+#[derive(Clone, Debug, Default)]
+pub struct Prediction {
+    /// Class per output voxel, flat index `(x * Y + y) * Z + z`.
+    pub labels: Vec<u8>,
+    /// 1 where the feature voxel is inside the current camera view.
+    pub fov_mask: Vec<u8>,
+    /// Anchor flat indices (feature grid), by descending similarity.
+    pub anchors: Vec<u32>,
+    /// Per anchor: mean (3, feature voxel units), scale (3), rotation (w, x, y, z),
+    /// opacity.
+    pub gaussians: Vec<[f32; GAUSSIAN_LEN]>,
+    /// Every stage tensor by SPEC name when `keep_stages` (F_img per offset as
+    /// `F_img.{offset}`).
+    pub stages: BTreeMap<String, HostTensor>,
+}
+
+pub struct Engine {
+    pub config: Config,
+    options: EngineOptions,
+    image: Executor,
+    image_input: ValueId,
+    scene: Executor,
+    features: ValueId,
+    projections: ValueId,
+    occupancy: Option<ValueId>,
+    /// Names of the scene graph's outputs, in output order.
+    outputs: Vec<String>,
+}
+
+fn to_u8(t: &HostTensor) -> Vec<u8> {
+    match &t.data {
+        TensorData::U32(v) => v.iter().map(|&x| x as u8).collect(),
+        _ => panic!("expected a u32 tensor"),
+    }
+}
+
+impl Engine {
+    /// Checks the weights against `config`, builds both graphs on `backend`.
+    pub fn new(
+        backend: &Backend,
+        config: &Config,
+        weights: &Weights,
+        options: EngineOptions,
+    ) -> Result<Self, EngineError> {
+        weights.check(config)?;
+        let cfg = config;
+
+        let mut g = Graph::new();
+        let pixels = g.input("pixels", &[cfg.image_height, cfg.image_width], DType::U32);
+        let mut b = Builder {
+            g: &mut g,
+            w: weights,
+            stages: Vec::new(),
+        };
+        let f_img = image::encoder(&mut b, cfg, pixels)?;
+        g.output(f_img);
+        let f_shape = g.value(f_img).shape.clone();
+        let image = backend.executor(g)?;
+
+        let mut g = Graph::new();
+        let t = cfg.frames.len();
+        let features = g.input(
+            "features",
+            &[t, f_shape[0], f_shape[1], f_shape[2]],
+            DType::F32,
+        );
+        let projections = g.input(
+            "projections",
+            &[t, crate::ops::lift::PROJ_STRIDE],
+            DType::F32,
+        );
+        let [x, y, z] = cfg.feature_grid;
+        let occupancy = cfg
+            .depth_branch
+            .then(|| g.input("O", &[1, x, y, z], DType::F32));
+        let mut b = Builder {
+            g: &mut g,
+            w: weights,
+            stages: Vec::new(),
+        };
+        let (f_lift, fov) = lift::lift(&mut b, cfg, features, projections)?;
+        let f3d = lift::fuse(&mut b, cfg, f_lift, occupancy)?;
+        let f_voxel = voxel::voxel_branch(&mut b, f3d)?;
+        let (f_fused, m_sim) = tpv::tpv_branch(&mut b, cfg, f3d, f_voxel)?;
+        let (p_anc, f_anc, gaussians) = sgi::anchors_and_gaussians(&mut b, cfg, f_fused, m_sim)?;
+        let labels = phe::head(
+            &mut b,
+            cfg,
+            f_fused,
+            f_anc,
+            gaussians,
+            options.with_gaussians,
+            options.keep_stages,
+        )?;
+        let stages = std::mem::take(&mut b.stages);
+        let mut outputs = Vec::new();
+        for (name, v) in [
+            ("labels", labels),
+            ("fov_mask", fov),
+            ("P_anc", p_anc),
+            ("gaussians", gaussians),
+        ] {
+            g.output(v);
+            outputs.push(name.to_string());
+        }
+        if options.keep_stages {
+            for (name, v) in stages {
+                if !g.outputs.contains(&v) {
+                    g.output(v);
+                    outputs.push(name);
+                }
+            }
+        }
+        let scene = backend.executor(g)?;
+        Ok(Self {
+            config: cfg.clone(),
+            options,
+            image,
+            image_input: pixels,
+            scene,
+            features,
+            projections,
+            occupancy,
+            outputs,
+        })
+    }
+
+    /// Image features `[C, Hf, Wf]` of one image (cropped to the config's size).
+    pub fn encode_image(
+        &mut self,
+        img: &crate::data::image::RgbImage,
+    ) -> Result<HostTensor, EngineError> {
+        let (h, w) = (self.config.image_height, self.config.image_width);
+        if (img.height as usize) < h || (img.width as usize) < w {
+            return Err(EngineError::Input(format!(
+                "image is {}x{} pixels, the config {:?} needs at least {w}x{h}",
+                img.width, img.height, self.config.name
+            )));
+        }
+        let mut crop = Vec::with_capacity(h * w * 3);
+        for r in 0..h {
+            let start = r * img.width as usize * 3;
+            crop.extend_from_slice(&img.data[start..start + w * 3]);
+        }
+        let pixels = pack_rgb(w, h, &crop);
+        Ok(self.image.run(&[(self.image_input, &pixels)])?.remove(0))
+    }
+
+    /// Completes one frame.
+    pub fn run(&mut self, frame: &FrameInput) -> Result<Prediction, EngineError> {
+        let cfg = self.config.clone();
+        if frame.views.len() != cfg.frames.len() {
+            return Err(EngineError::Input(format!(
+                "{} views given for the config's {} frame offsets",
+                frame.views.len(),
+                cfg.frames.len()
+            )));
+        }
+        if frame.views[0].is_none() {
+            return Err(EngineError::Input(
+                "the current frame (offset 0) has no view".into(),
+            ));
+        }
+        let mut stages = BTreeMap::new();
+        let mut features: Option<Vec<f32>> = None;
+        let mut per = 0;
+        let mut shape = Vec::new();
+        for (t, view) in frame.views.iter().enumerate() {
+            let Some(view) = view else { continue };
+            let f = self.encode_image(&view.image)?;
+            let buf = features.get_or_insert_with(|| {
+                per = f.len();
+                shape = f.shape.clone();
+                vec![0.0; per * cfg.frames.len()]
+            });
+            buf[t * per..(t + 1) * per].copy_from_slice(f.as_f32());
+            if self.options.keep_stages {
+                stages.insert(format!("F_img.{}", cfg.frames[t]), f);
+            }
+        }
+        let features = HostTensor::f32(
+            &[cfg.frames.len(), shape[0], shape[1], shape[2]],
+            features.expect("current view present"),
+        );
+        let projections = projection_tensor(&frame.views);
+        let occ = occupancy(&cfg, frame.points.as_deref().unwrap_or(&[]));
+        let mut inputs = vec![(self.features, &features), (self.projections, &projections)];
+        if let Some(o) = self.occupancy {
+            inputs.push((o, &occ));
+        }
+        let outs = self.scene.run(&inputs)?;
+        if self.options.keep_stages {
+            stages.insert("O".into(), occ.clone());
+        }
+        let mut pred = Prediction {
+            labels: to_u8(&outs[0]),
+            fov_mask: to_u8(&outs[1]),
+            anchors: outs[2].as_u32().to_vec(),
+            gaussians: outs[3]
+                .as_f32()
+                .chunks_exact(GAUSSIAN_LEN)
+                .map(|c| c.try_into().expect("11 values"))
+                .collect(),
+            stages,
+        };
+        if self.options.keep_stages {
+            for (name, t) in self.outputs.iter().zip(outs) {
+                pred.stages.insert(name.clone(), t);
+            }
+        }
+        Ok(pred)
+    }
+
+    /// Per-node times of the last run: image encoder (last frame encoded), scene graph.
+    pub fn profiles(&self) -> (Option<&Profile>, Option<&Profile>) {
+        (self.image.profile(), self.scene.profile())
+    }
+}

@@ -1,0 +1,65 @@
+//! SPEC §4.2 lifting and §4.3 depth branch: `F_lift` from the frames' image features,
+//! `F_depth` from the occupancy prior, fused into `F_3D`.
+
+use super::build::{Builder, RELU};
+use super::config::{Config, IMAGE_STRIDE, ORIGIN};
+use crate::graph::{GraphError, ValueId};
+use crate::ops::conv::Conv;
+use crate::ops::lift::Lift;
+use crate::ops::Op;
+use crate::tensor::HostTensor;
+
+/// `features [T, C, Hf, Wf]`, `projections [T, 16]` -> `(F_lift [C, X, Y, Z], fov_mask)`.
+pub fn lift(
+    b: &mut Builder,
+    cfg: &Config,
+    features: ValueId,
+    projections: ValueId,
+) -> Result<(ValueId, ValueId), GraphError> {
+    let op = Lift {
+        grid: cfg.feature_grid,
+        origin: ORIGIN,
+        voxel_size: cfg.feature_voxel_size(),
+        image: [cfg.image_height, cfg.image_width],
+        stride: IMAGE_STRIDE,
+    };
+    let out = b.g.node("lift", Op::Lift(op), &[features, projections])?;
+    Ok((b.stage("F_lift", out[0]), b.stage("fov_mask", out[1])))
+}
+
+/// `F_3D = lift.fuse(concat(F_lift, F_depth))`, with `F_depth` from the occupancy `O`.
+/// The concat is never built: the fuse conv is split into its F_lift and F_depth
+/// input channels, and the second half is added through the conv's residual input.
+pub fn fuse(
+    b: &mut Builder,
+    cfg: &Config,
+    f_lift: ValueId,
+    occupancy: Option<ValueId>,
+) -> Result<ValueId, GraphError> {
+    let c = cfg.channels;
+    let w = b.w.get("lift.fuse.weight");
+    let bias = b.w.values("lift.fuse.bias");
+    let cin = w.shape[1];
+    let split = |from: usize, to: usize| {
+        let mut v = Vec::with_capacity(c * (to - from));
+        for o in 0..c {
+            v.extend_from_slice(&w.as_f32()[o * cin + from..o * cin + to]);
+        }
+        HostTensor::f32(&[c, to - from, 1, 1, 1], v)
+    };
+    let residual = match occupancy {
+        Some(o) => {
+            let d = b.conv_bn("depth.conv1", "depth.bn1", o, 1, 1, RELU)?;
+            let d = b.conv_bn("depth.conv2", "depth.bn2", d, 1, 1, RELU)?;
+            let d = b.stage("F_depth", d);
+            let part = Conv::new(split(c, cin), None, 1, 0);
+            Some(b.g.add("lift.fuse.depth", Op::Conv(part), &[d])?)
+        }
+        None => None,
+    };
+    let main = Conv::new(split(0, c), Some(bias), 1, 0).with_residual(residual.is_some());
+    let mut ins = vec![f_lift];
+    ins.extend(residual);
+    let f3d = b.g.add("lift.fuse", Op::Conv(main), &ins)?;
+    Ok(b.stage("F_3D", f3d))
+}

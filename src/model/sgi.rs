@@ -1,0 +1,34 @@
+//! SPEC §4.4 semantic-guided Gaussian initialisation: top-K anchors by similarity,
+//! their fused features, and the Gaussians from MLP_GS.
+
+use super::build::Builder;
+use super::config::Config;
+use crate::graph::{GraphError, ValueId};
+use crate::ops::gaussian::GaussianParams;
+use crate::ops::topk::TopK;
+use crate::ops::Op;
+
+/// Returns `(P_anc [K], F_anc [K, C], Gaussians [K, 11])`.
+pub fn anchors_and_gaussians(
+    b: &mut Builder,
+    cfg: &Config,
+    f_fused: ValueId,
+    m_sim: ValueId,
+) -> Result<(ValueId, ValueId, ValueId), GraphError> {
+    let top =
+        b.g.node("sgi.topk", Op::TopK(TopK { k: cfg.anchors }), &[m_sim])?;
+    let p_anc = b.stage("P_anc", top[0]);
+    let f_anc =
+        b.g.add("sgi.gather", Op::GatherColumns, &[f_fused, p_anc])?;
+    let f_anc = b.stage("F_anc", f_anc);
+    let h = b.linear("gs.fc1", f_anc, true)?;
+    let raw = b.linear("gs.fc2", h, false)?;
+    let raw = b.stage("G_raw", raw);
+    let op = GaussianParams {
+        grid: cfg.feature_grid,
+        scale_max: cfg.scale_max,
+    };
+    let g =
+        b.g.add("sgi.gaussians", Op::GaussianParams(op), &[raw, p_anc])?;
+    Ok((p_anc, f_anc, b.stage("gaussians", g)))
+}

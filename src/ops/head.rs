@@ -1,0 +1,339 @@
+//! The voxel head and Gaussian splatting in one pass (SPEC §4.5), one thread per
+//! output voxel:
+//! `V_voxel = linear(LayerNorm(up_u(F_fused)))` — the upsampled features exist only in
+//! the thread's registers, never as a tensor — plus
+//! `V_gauss = sum_i alpha_i exp(-q_i / 2) sum_j F_exp[i, n, j] Y_j(dir_i)` over the
+//! Gaussians whose 3-sigma cube holds the voxel centre, in anchor order; the label is
+//! the first maximum of `V_voxel + V_gauss`.
+//!
+//! Gaussians are binned first into 8^3-voxel tiles (a superset of the cube per
+//! tile, anchor order kept), so each voxel visits only its tile's list. No float
+//! atomics: every voxel sums its own contributions in a fixed order.
+
+use std::sync::Arc;
+
+use super::gaussian::GAUSSIAN_LEN;
+use super::launch::{const_f32, Bind, Launch};
+use super::upsample::source;
+use super::{op_err, OpError};
+use crate::tensor::{DType, HostTensor};
+
+/// Output voxels per tile edge of the Gaussian bins.
+pub const TILE: usize = 8;
+/// Largest channel count and class count the kernel's registers hold.
+pub const MAX_CHANNELS: usize = 256;
+pub const MAX_CLASSES: usize = 32;
+
+pub const SH_C0: f32 = 0.282_094_8;
+pub const SH_C1: f32 = 0.488_602_5;
+pub const SH_C2: [f32; 5] = [
+    1.092_548_5,
+    -1.092_548_5,
+    0.315_391_57,
+    -1.092_548_5,
+    0.546_274_2,
+];
+pub const SH_C3: [f32; 7] = [
+    -0.590_043_6,
+    2.890_611_4,
+    -0.457_045_8,
+    0.373_176_33,
+    -0.457_045_8,
+    1.445_305_7,
+    -0.590_043_6,
+];
+
+/// Real SH basis of degree <= 3 at a unit direction, 3DGS constants and order.
+pub fn sh_basis(d: [f32; 3], degree: usize) -> Vec<f32> {
+    let [x, y, z] = d;
+    let mut out = vec![SH_C0];
+    if degree >= 1 {
+        out.extend([-SH_C1 * y, SH_C1 * z, -SH_C1 * x]);
+    }
+    if degree >= 2 {
+        let (xx, yy, zz, xy, yz, xz) = (x * x, y * y, z * z, x * y, y * z, x * z);
+        out.extend([
+            SH_C2[0] * xy,
+            SH_C2[1] * yz,
+            SH_C2[2] * (2.0 * zz - xx - yy),
+            SH_C2[3] * xz,
+            SH_C2[4] * (xx - yy),
+        ]);
+        if degree >= 3 {
+            out.extend([
+                SH_C3[0] * y * (3.0 * xx - yy),
+                SH_C3[1] * xy * z,
+                SH_C3[2] * y * (4.0 * zz - xx - yy),
+                SH_C3[3] * z * (2.0 * zz - 3.0 * xx - 3.0 * yy),
+                SH_C3[4] * x * (4.0 * zz - xx - yy),
+                SH_C3[5] * z * (xx - yy),
+                SH_C3[6] * x * (xx - 3.0 * yy),
+            ]);
+        }
+    }
+    out
+}
+
+/// Rotation matrix of a unit quaternion (w, x, y, z), 3DGS `build_rotation`.
+pub fn rotation(q: &[f32]) -> [[f32; 3]; 3] {
+    let (w, x, y, z) = (q[0], q[1], q[2], q[3]);
+    [
+        [
+            1.0 - 2.0 * (y * y + z * z),
+            2.0 * (x * y - w * z),
+            2.0 * (x * z + w * y),
+        ],
+        [
+            2.0 * (x * y + w * z),
+            1.0 - 2.0 * (x * x + z * z),
+            2.0 * (y * z - w * x),
+        ],
+        [
+            2.0 * (x * z - w * y),
+            2.0 * (y * z + w * x),
+            1.0 - 2.0 * (x * x + y * y),
+        ],
+    ]
+}
+
+#[derive(Clone, Debug)]
+pub struct HeadSplat {
+    pub upsample: usize,
+    pub sh_degree: usize,
+    pub classes: usize,
+    pub norm_weight: Vec<f32>,
+    pub norm_bias: Vec<f32>,
+    pub eps: f32,
+    /// `[N, C]` row-major.
+    pub linear_weight: Arc<Vec<f32>>,
+    pub linear_bias: Vec<f32>,
+    /// Add the Gaussians' logits (off: V_voxel alone, for ablations).
+    pub with_gaussians: bool,
+    /// Also output V_voxel and V_gauss `[N, Xo, Yo, Zo]` (tests, debugging).
+    pub keep_logits: bool,
+}
+
+fn tiles(out: [usize; 3]) -> [usize; 3] {
+    [
+        out[0].div_ceil(TILE),
+        out[1].div_ceil(TILE),
+        out[2].div_ceil(TILE),
+    ]
+}
+
+impl HeadSplat {
+    fn coeffs(&self) -> usize {
+        (self.sh_degree + 1) * (self.sh_degree + 1)
+    }
+
+    /// Inputs: F_fused `[C, X, Y, Z]`, Gaussians `[K, 11]`, F_exp `[K, N * J]`.
+    /// Outputs: labels `[Xo, Yo, Zo]` (u32), tile bins (u32 scratch), and with
+    /// `keep_logits` V_voxel and V_gauss.
+    pub fn shapes(&self, s: &[&[usize]]) -> Result<Vec<(Vec<usize>, DType)>, OpError> {
+        let (f, g, e) = (s[0], s[1], s[2]);
+        if f.len() != 4 {
+            return op_err(format!("head takes F_fused [C, X, Y, Z], got {f:?}"));
+        }
+        let (c, n) = (f[0], self.classes);
+        if c > MAX_CHANNELS || n > MAX_CLASSES || self.sh_degree > 3 {
+            return op_err(format!(
+                "head supports C <= {MAX_CHANNELS}, N <= {MAX_CLASSES}, L <= 3"
+            ));
+        }
+        if self.norm_weight.len() != c
+            || self.norm_bias.len() != c
+            || self.linear_weight.len() != n * c
+            || self.linear_bias.len() != n
+        {
+            return op_err("head LayerNorm / linear parameters do not match C and N");
+        }
+        if g.len() != 2 || g[1] != GAUSSIAN_LEN || e != [g[0], n * self.coeffs()] {
+            return op_err(format!(
+                "head takes Gaussians [K, 11] and F_exp [K, N*J], got {g:?} and {e:?}"
+            ));
+        }
+        let out = [
+            f[1] * self.upsample,
+            f[2] * self.upsample,
+            f[3] * self.upsample,
+        ];
+        let t = tiles(out);
+        let mut v = vec![
+            (out.to_vec(), DType::U32),
+            (vec![t[0] * t[1] * t[2] * (g[0] + 1)], DType::U32),
+        ];
+        if self.keep_logits {
+            v.push((vec![n, out[0], out[1], out[2]], DType::F32));
+            v.push((vec![n, out[0], out[1], out[2]], DType::F32));
+        }
+        Ok(v)
+    }
+
+    pub fn cpu(&self, f: &HostTensor, g: &HostTensor, e: &HostTensor) -> Vec<HostTensor> {
+        let (c_n, x_n, y_n, z_n) = (f.shape[0], f.shape[1], f.shape[2], f.shape[3]);
+        let u = self.upsample;
+        let (xo, yo, zo) = (x_n * u, y_n * u, z_n * u);
+        let (n_n, j_n, k_n) = (self.classes, self.coeffs(), g.shape[0]);
+        let v_n = xo * yo * zo;
+        let (fv, gv, ev) = (f.as_f32(), g.as_f32(), e.as_f32());
+        let at = |c: usize, i: usize, j: usize, k: usize| fv[((c * x_n + i) * y_n + j) * z_n + k];
+        let mut labels = vec![0u32; v_n];
+        let mut v_voxel = vec![0.0f32; n_n * v_n];
+        let mut v_gauss = vec![0.0f32; n_n * v_n];
+        let mut feat = vec![0.0f32; c_n];
+        for a in 0..xo {
+            let (x0, x1, lx) = source(a, u, x_n);
+            for b in 0..yo {
+                let (y0, y1, ly) = source(b, u, y_n);
+                for d in 0..zo {
+                    let (z0, z1, lz) = source(d, u, z_n);
+                    let lerp = |p: f32, q: f32, l: f32| p * (1.0 - l) + q * l;
+                    for (c, h) in feat.iter_mut().enumerate() {
+                        let v00 = lerp(at(c, x0, y0, z0), at(c, x0, y0, z1), lz);
+                        let v01 = lerp(at(c, x0, y1, z0), at(c, x0, y1, z1), lz);
+                        let v10 = lerp(at(c, x1, y0, z0), at(c, x1, y0, z1), lz);
+                        let v11 = lerp(at(c, x1, y1, z0), at(c, x1, y1, z1), lz);
+                        *h = lerp(lerp(v00, v01, ly), lerp(v10, v11, ly), lx);
+                    }
+                    let mean = feat.iter().sum::<f32>() / c_n as f32;
+                    let var =
+                        feat.iter().map(|h| (h - mean) * (h - mean)).sum::<f32>() / c_n as f32;
+                    let inv = 1.0 / (var + self.eps).sqrt();
+                    for (c, h) in feat.iter_mut().enumerate() {
+                        *h = (*h - mean) * inv * self.norm_weight[c] + self.norm_bias[c];
+                    }
+                    let idx = (a * yo + b) * zo + d;
+                    let centre = [
+                        (a as f32 + 0.5) / u as f32,
+                        (b as f32 + 0.5) / u as f32,
+                        (d as f32 + 0.5) / u as f32,
+                    ];
+                    let mut gsum = vec![0.0f32; n_n];
+                    if self.with_gaussians {
+                        for i in 0..k_n {
+                            let p = &gv[i * GAUSSIAN_LEN..(i + 1) * GAUSSIAN_LEN];
+                            splat_one(
+                                p,
+                                &ev[i * n_n * j_n..(i + 1) * n_n * j_n],
+                                centre,
+                                self.sh_degree,
+                                &mut gsum,
+                            );
+                        }
+                    }
+                    let mut best = 0;
+                    let mut best_v = f32::NEG_INFINITY;
+                    for n in 0..n_n {
+                        let w = &self.linear_weight[n * c_n..(n + 1) * c_n];
+                        let mut s = 0.0f32;
+                        for c in 0..c_n {
+                            s += w[c] * feat[c];
+                        }
+                        let logit = s + self.linear_bias[n];
+                        v_voxel[n * v_n + idx] = logit;
+                        v_gauss[n * v_n + idx] = gsum[n];
+                        let total = logit + gsum[n];
+                        if n == 0 || total > best_v {
+                            best = n;
+                            best_v = total;
+                        }
+                    }
+                    labels[idx] = best as u32;
+                }
+            }
+        }
+        let t = tiles([xo, yo, zo]);
+        let mut out = vec![
+            HostTensor::u32(&[xo, yo, zo], labels),
+            HostTensor::zeros(&[t[0] * t[1] * t[2] * (k_n + 1)], DType::U32),
+        ];
+        if self.keep_logits {
+            out.push(HostTensor::f32(&[n_n, xo, yo, zo], v_voxel));
+            out.push(HostTensor::f32(&[n_n, xo, yo, zo], v_gauss));
+        }
+        out
+    }
+
+    pub fn launches(&self, f: &[usize], k: usize) -> Vec<Launch> {
+        let u = self.upsample;
+        let out = [f[1] * u, f[2] * u, f[3] * u];
+        let t = tiles(out);
+        let params = [
+            f[0] as u32,
+            f[1] as u32,
+            f[2] as u32,
+            f[3] as u32,
+            u as u32,
+            self.classes as u32,
+            self.sh_degree as u32,
+            k as u32,
+            t[0] as u32,
+            t[1] as u32,
+            t[2] as u32,
+            self.eps.to_bits(),
+            self.with_gaussians as u32,
+            self.keep_logits as u32,
+        ];
+        let dummy = || Bind::Const(Arc::new(vec![0u8; 16]));
+        let logits = |o: usize| {
+            if self.keep_logits {
+                Bind::Output { output: o, part: 0 }
+            } else {
+                dummy()
+            }
+        };
+        let norm_w = const_f32(&self.norm_weight);
+        let norm_b = const_f32(&self.norm_bias);
+        let lin_w = Bind::Const(Arc::new(
+            bytemuck::cast_slice(&self.linear_weight[..]).to_vec(),
+        ));
+        let lin_b = const_f32(&self.linear_bias);
+        let launch = |entry: &'static str, threads: usize| {
+            Launch::new("head.wgsl", entry, &params)
+                .bind(Bind::Input { input: 0, part: 0 })
+                .bind(Bind::Input { input: 1, part: 0 })
+                .bind(Bind::Input { input: 2, part: 0 })
+                .bind(norm_w.clone())
+                .bind(norm_b.clone())
+                .bind(lin_w.clone())
+                .bind(lin_b.clone())
+                .bind(Bind::Output { output: 0, part: 0 })
+                .bind(Bind::Output { output: 1, part: 0 })
+                .bind(logits(2))
+                .bind(logits(3))
+                .threads(threads as u64)
+        };
+        vec![
+            launch("bin", t[0] * t[1] * t[2]),
+            launch("main", out[0] * out[1] * out[2]),
+        ]
+    }
+}
+
+/// Adds one Gaussian's contribution at `centre` (voxel units) to `acc[N]`.
+pub fn splat_one(p: &[f32], f_exp: &[f32], centre: [f32; 3], degree: usize, acc: &mut [f32]) {
+    let (m, s, q, alpha) = (&p[0..3], &p[3..6], &p[6..10], p[10]);
+    let radius = 3.0 * s[0].max(s[1]).max(s[2]);
+    let d = [centre[0] - m[0], centre[1] - m[1], centre[2] - m[2]];
+    if d.iter().any(|v| v.abs() > radius) {
+        return;
+    }
+    let r = rotation(q);
+    let mut qf = 0.0f32;
+    for k in 0..3 {
+        let rd = d[0] * r[0][k] + d[1] * r[1][k] + d[2] * r[2][k];
+        let t = rd / s[k];
+        qf += t * t;
+    }
+    let norm = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt().max(1e-6);
+    let y = sh_basis([d[0] / norm, d[1] / norm, d[2] / norm], degree);
+    let j_n = y.len();
+    let weight = alpha * (-0.5 * qf).exp();
+    for (n, a) in acc.iter_mut().enumerate() {
+        let mut v = 0.0f32;
+        for j in 0..j_n {
+            v += y[j] * f_exp[n * j_n + j];
+        }
+        *a += weight * v;
+    }
+}

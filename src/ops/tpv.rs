@@ -1,0 +1,97 @@
+//! TPV aggregation, fusion and similarity (SPEC §4.4), one thread per voxel:
+//! `F_tpv = w0 F_XY[:, x, y] + w1 F_YZ[:, y, z] + w2 F_ZX[:, x, z]`,
+//! `F_fused = F_voxel + F_tpv`, `M_sim = cos(F_voxel, F_tpv)` (or the dot product).
+
+use super::launch::{Bind, Launch};
+use super::{op_err, OpError};
+use crate::tensor::HostTensor;
+
+/// Inputs: `w [3, X, Y, Z]`, `F_XY [C, X, Y]`, `F_YZ [C, Y, Z]`, `F_ZX [C, X, Z]`,
+/// `F_voxel [C, X, Y, Z]`. Outputs: `F_tpv`, `F_fused` (both `[C, X, Y, Z]`), `M_sim [X, Y, Z]`.
+#[derive(Clone, Copy, Debug)]
+pub struct TpvFuse {
+    pub cosine: bool,
+}
+
+impl TpvFuse {
+    pub fn shapes(&self, s: &[&[usize]]) -> Result<Vec<Vec<usize>>, OpError> {
+        let fv = s[4];
+        if fv.len() != 4 {
+            return op_err(format!("F_voxel must be [C, X, Y, Z], got {fv:?}"));
+        }
+        let (c, x, y, z) = (fv[0], fv[1], fv[2], fv[3]);
+        let want: [&[usize]; 4] = [&[3, x, y, z], &[c, x, y], &[c, y, z], &[c, x, z]];
+        for (i, w) in want.iter().enumerate() {
+            if s[i] != *w {
+                return op_err(format!(
+                    "tpv input {i} has shape {:?}, expected {w:?}",
+                    s[i]
+                ));
+            }
+        }
+        Ok(vec![fv.to_vec(), fv.to_vec(), vec![x, y, z]])
+    }
+
+    pub fn cpu(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
+        let fv = &ins[4].shape;
+        let (c_n, x_n, y_n, z_n) = (fv[0], fv[1], fv[2], fv[3]);
+        let v_n = x_n * y_n * z_n;
+        let (w, xy, yz, zx, vox) = (
+            ins[0].as_f32(),
+            ins[1].as_f32(),
+            ins[2].as_f32(),
+            ins[3].as_f32(),
+            ins[4].as_f32(),
+        );
+        let mut tpv = vec![0.0f32; c_n * v_n];
+        let mut fused = vec![0.0f32; c_n * v_n];
+        let mut sim = vec![0.0f32; v_n];
+        for v in 0..v_n {
+            let (x, y, z) = (v / (y_n * z_n), (v / z_n) % y_n, v % z_n);
+            let (mut dot, mut na, mut nb) = (0.0f32, 0.0f32, 0.0f32);
+            for c in 0..c_n {
+                let t = w[v] * xy[(c * x_n + x) * y_n + y]
+                    + w[v_n + v] * yz[(c * y_n + y) * z_n + z]
+                    + w[2 * v_n + v] * zx[(c * x_n + x) * z_n + z];
+                let a = vox[c * v_n + v];
+                tpv[c * v_n + v] = t;
+                fused[c * v_n + v] = a + t;
+                dot += a * t;
+                na += a * a;
+                nb += t * t;
+            }
+            sim[v] = if self.cosine {
+                dot / (na.sqrt() * nb.sqrt()).max(1e-8)
+            } else {
+                dot
+            };
+        }
+        let shape = [c_n, x_n, y_n, z_n];
+        vec![
+            HostTensor::f32(&shape, tpv),
+            HostTensor::f32(&shape, fused),
+            HostTensor::f32(&[x_n, y_n, z_n], sim),
+        ]
+    }
+
+    pub fn launch(&self, fv: &[usize]) -> Launch {
+        let mut l = Launch::new(
+            "tpv.wgsl",
+            "main",
+            &[
+                fv[0] as u32,
+                fv[1] as u32,
+                fv[2] as u32,
+                fv[3] as u32,
+                self.cosine as u32,
+            ],
+        );
+        for i in 0..5 {
+            l = l.bind(Bind::Input { input: i, part: 0 });
+        }
+        for o in 0..3 {
+            l = l.bind(Bind::Output { output: o, part: 0 });
+        }
+        l.threads((fv[1] * fv[2] * fv[3]) as u64)
+    }
+}

@@ -1,0 +1,240 @@
+//! The complete forward pass against the PyTorch goldens of tests/fixtures/tiny,
+//! stage by stage within SPEC §9, on the GPU (llvmpipe in CI) and the cpu backend.
+
+mod common;
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use sphere::backend::Backend;
+use sphere::data::calib::Calib;
+use sphere::data::image::read_rgb;
+use sphere::data::points::read_points;
+use sphere::data::poses::read_poses;
+use sphere::model::frame::{p2, projections};
+use sphere::model::{
+    Config, Engine, EngineOptions, FrameInput, Prediction, Similarity, View, Weights,
+};
+use sphere::tensor::TensorData;
+use sphere::HostTensor;
+
+fn fixtures() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/tiny")
+}
+
+/// A fixture stage file's tensors: floats as f32, integers as u32.
+fn read_stages(name: &str) -> BTreeMap<String, HostTensor> {
+    let bytes = std::fs::read(fixtures().join(name)).unwrap();
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    st.tensors()
+        .into_iter()
+        .map(|(n, v)| {
+            let d = v.data();
+            let t = match v.dtype() {
+                safetensors::Dtype::F32 => {
+                    HostTensor::f32(v.shape(), bytemuck::pod_collect_to_vec(d))
+                }
+                safetensors::Dtype::U8 => {
+                    HostTensor::u32(v.shape(), d.iter().map(|&x| x as u32).collect())
+                }
+                safetensors::Dtype::I32 => HostTensor::u32(
+                    v.shape(),
+                    bytemuck::pod_collect_to_vec::<u8, i32>(d)
+                        .iter()
+                        .map(|&x| x as u32)
+                        .collect(),
+                ),
+                other => panic!("{n}: unexpected dtype {other:?}"),
+            };
+            (n, t)
+        })
+        .collect()
+}
+
+/// The fixture sequence's current frame (000001) with its past frame (000000).
+fn fixture_frame(cfg: &Config) -> FrameInput {
+    let seq = fixtures().join("sequence");
+    let calib = Calib::read(&seq.join("calib.txt")).unwrap();
+    let poses = read_poses(&seq.join("poses.txt")).unwrap();
+    let mats = projections(cfg, &p2(&calib), &calib.tr().unwrap(), &poses, 1);
+    let views = cfg
+        .frames
+        .iter()
+        .zip(mats)
+        .map(|(&off, m)| {
+            m.map(|projection| View {
+                image: read_rgb(&seq.join(format!("image_2/{:06}.png", 1 + off))).unwrap(),
+                projection,
+            })
+        })
+        .collect();
+    let points = read_points(&seq.join("velodyne/000001.bin")).unwrap();
+    FrameInput {
+        views,
+        points: Some(points),
+    }
+}
+
+fn load(similarity: Similarity) -> (Config, Weights) {
+    let weights = Weights::read(&fixtures().join("weights.safetensors")).unwrap();
+    let mut cfg = weights
+        .config
+        .clone()
+        .expect("fixture weights carry their config");
+    assert_eq!(
+        cfg,
+        Config::named("tiny").unwrap(),
+        "fixture config = assets/configs/tiny.json"
+    );
+    cfg.similarity = similarity;
+    (cfg, weights)
+}
+
+fn run(backend: &Backend, similarity: Similarity) -> Prediction {
+    let (cfg, weights) = load(similarity);
+    let options = EngineOptions {
+        keep_stages: true,
+        ..Default::default()
+    };
+    let mut engine = Engine::new(backend, &cfg, &weights, options).unwrap();
+    engine.run(&fixture_frame(&cfg)).unwrap()
+}
+
+/// Columns `from..to` of a `[K, 11]` Gaussian tensor.
+fn columns(t: &HostTensor, from: usize, to: usize) -> HostTensor {
+    let k = t.shape[0];
+    let v: Vec<f32> = t
+        .as_f32()
+        .chunks_exact(11)
+        .flat_map(|r| r[from..to].to_vec())
+        .collect();
+    if to - from == 1 {
+        HostTensor::f32(&[k], v)
+    } else {
+        HostTensor::f32(&[k, to - from], v)
+    }
+}
+
+fn sum(a: &HostTensor, b: &HostTensor) -> HostTensor {
+    HostTensor::f32(
+        &a.shape,
+        a.as_f32()
+            .iter()
+            .zip(b.as_f32())
+            .map(|(x, y)| x + y)
+            .collect(),
+    )
+}
+
+/// Compares every stage; returns the worst ratio error / tolerance.
+fn compare(label: &str, got: &Prediction, golden: &BTreeMap<String, HostTensor>) -> f32 {
+    let mut engine = got.stages.clone();
+    let g = engine.remove("gaussians").unwrap();
+    engine.insert("G_mean".into(), columns(&g, 0, 3));
+    engine.insert("G_scale".into(), columns(&g, 3, 6));
+    engine.insert("G_rot".into(), columns(&g, 6, 10));
+    engine.insert("G_opacity".into(), columns(&g, 10, 11));
+    let mut golden = golden.clone();
+    if let (Some(v), Some(t)) = (golden.get("F_voxel"), golden.get("F_tpv")) {
+        golden.insert("F_fused".into(), sum(v, t));
+    }
+    let mut worst = 0.0f32;
+    let mut checked = 0;
+    for (name, want) in &golden {
+        let Some(have) = engine.get(name) else {
+            assert!(
+                name == "lift_count",
+                "{label}: the engine does not produce stage {name}"
+            );
+            continue;
+        };
+        checked += 1;
+        let have = if have.shape != want.shape && have.len() == want.len() {
+            HostTensor {
+                shape: want.shape.clone(),
+                data: have.data.clone(),
+            }
+        } else {
+            have.clone()
+        };
+        assert_eq!(have.shape, want.shape, "{label}: {name} shape");
+        match &want.data {
+            TensorData::U32(w) => {
+                let h = have.as_u32();
+                let equal = h.iter().zip(w).filter(|(a, b)| a == b).count();
+                let share = equal as f64 / w.len() as f64;
+                println!(
+                    "{label}: {name:<10} {:?} {equal}/{} equal ({:.4} %)",
+                    want.shape,
+                    w.len(),
+                    100.0 * share
+                );
+                if name == "labels" {
+                    assert!(
+                        share >= 0.9999,
+                        "{label}: labels {:.4} % equal < 99.99 %",
+                        100.0 * share
+                    );
+                } else {
+                    assert_eq!(h, &w[..], "{label}: {name} differs");
+                }
+            }
+            _ => {
+                let err = have.max_abs_diff(want);
+                let tol = 1e-4 + 1e-3 * want.max_abs();
+                println!(
+                    "{label}: {name:<10} {:?} max abs error {err:.3e} (tolerance {tol:.3e})",
+                    want.shape
+                );
+                assert!(err <= tol, "{label}: {name} max abs error {err} > {tol}");
+                worst = worst.max(err / tol);
+            }
+        }
+    }
+    assert!(checked >= 10, "{label}: only {checked} stages compared");
+    worst
+}
+
+fn gpu() -> Backend {
+    Backend::Gpu(common::ctx().clone())
+}
+
+#[test]
+fn gpu_matches_the_reference_stage_by_stage() {
+    let pred = run(&gpu(), Similarity::Cosine);
+    compare("gpu cosine", &pred, &read_stages("stages.safetensors"));
+}
+
+#[test]
+fn gpu_matches_the_reference_with_dot_similarity() {
+    let pred = run(&gpu(), Similarity::Dot);
+    compare("gpu dot", &pred, &read_stages("stages_dot.safetensors"));
+}
+
+#[test]
+fn cpu_backend_matches_the_reference_stage_by_stage() {
+    let pred = run(&Backend::Cpu, Similarity::Cosine);
+    compare("cpu cosine", &pred, &read_stages("stages.safetensors"));
+    let pred = run(&Backend::Cpu, Similarity::Dot);
+    compare("cpu dot", &pred, &read_stages("stages_dot.safetensors"));
+}
+
+#[test]
+fn two_runs_give_identical_label_and_logit_bytes() {
+    let (cfg, weights) = load(Similarity::Cosine);
+    let options = EngineOptions {
+        keep_stages: true,
+        ..Default::default()
+    };
+    let mut engine = Engine::new(&gpu(), &cfg, &weights, options).unwrap();
+    let frame = fixture_frame(&cfg);
+    let a = engine.run(&frame).unwrap();
+    let b = engine.run(&frame).unwrap();
+    assert_eq!(a.labels, b.labels);
+    let v_ssc = |p: &Prediction| sum(&p.stages["V_voxel"], &p.stages["V_gauss"]).to_bytes();
+    assert_eq!(v_ssc(&a), v_ssc(&b));
+    assert_eq!(a.anchors, b.anchors);
+    // A fresh engine gives the same bytes too.
+    let mut again = Engine::new(&gpu(), &cfg, &weights, options).unwrap();
+    assert_eq!(v_ssc(&again.run(&frame).unwrap()), v_ssc(&a));
+}
