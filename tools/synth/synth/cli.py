@@ -19,11 +19,11 @@ SIZES = {
     "full": dict(scale=1.0,
                  pano_cur=(np.radians(75.0), np.radians(-75.0), np.radians(0.4), np.radians(0.4)),
                  pano_acc=(np.radians(75.0), np.radians(-75.0), np.radians(0.6), np.radians(0.6)),
-                 views=(-30.0, -15.0, 8.0, 16.0, 24.0, 32.0, 40.0, 50.0, 60.0, 75.0, 90.0)),
+                 views=(-45.0, -30.0, -15.0, 8.0, 16.0, 24.0, 32.0, 40.0, 50.0, 60.0, 75.0, 90.0, 105.0, 120.0)),
     "tiny": dict(scale=0.25,
                  pano_cur=(np.radians(75.0), np.radians(-75.0), np.radians(1.0), np.radians(1.0)),
-                 pano_acc=(np.radians(75.0), np.radians(-75.0), np.radians(1.5), np.radians(1.5)),
-                 views=(-15.0, 16.0, 32.0, 50.0, 75.0)),
+                 pano_acc=(np.radians(75.0), np.radians(-75.0), np.radians(1.0), np.radians(1.0)),
+                 views=(-30.0, -15.0, 8.0, 16.0, 32.0, 50.0, 75.0, 105.0)),
 }
 
 REFLECT = np.zeros(260)

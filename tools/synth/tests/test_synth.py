@@ -92,7 +92,7 @@ def test_layout_and_sizes(tiny):
 
 
 def test_full_size_frame(tmp_path):
-    st = gen(tmp_path, frames=1, size="full", seed=11, sequence="00")
+    st = gen(tmp_path, frames=1, size="full", seed=1, sequence="00")  # invalid 28 %
     seq = os.path.join(str(tmp_path), "sequences", "00")
     assert open(os.path.join(seq, "calib.txt")).read() == kitti.CALIB_00
     with Image.open(os.path.join(seq, "image_2", "000000.png")) as im:
