@@ -30,6 +30,26 @@ pub enum BenchWhat {
         #[arg(long)]
         no_cpu: bool,
     },
+    /// The whole network on a synthetic frame: time per stage, total, memory.
+    Model(ModelBenchArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct ModelBenchArgs {
+    #[command(flatten)]
+    pub backend: BackendArgs,
+    /// Shipped config name (full, small, tiny).
+    #[arg(long, default_value = "small")]
+    pub config: String,
+    /// Weights file (default: random weights for the config).
+    #[arg(long)]
+    pub weights: Option<std::path::PathBuf>,
+    /// Timed runs after one warm-up (the median total is reported).
+    #[arg(long, default_value_t = 3)]
+    pub runs: usize,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    pub json: bool,
 }
 
 struct Case {
@@ -77,11 +97,14 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
-    let BenchWhat::Kernels {
-        backend,
-        runs,
-        no_cpu,
-    } = &args.what;
+    let (backend, runs, no_cpu) = match &args.what {
+        BenchWhat::Kernels {
+            backend,
+            runs,
+            no_cpu,
+        } => (backend, runs, no_cpu),
+        BenchWhat::Model(m) => return bench_model(m),
+    };
     let backend = backend.open()?;
     println!("backend: {}", backend.name());
     let cases = [
@@ -136,6 +159,121 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
             cpu_gflops,
             speedup,
             diff
+        );
+    }
+    Ok(())
+}
+
+fn bench_model(args: &ModelBenchArgs) -> anyhow::Result<()> {
+    use sphere::model::random::random_weights;
+    use sphere::model::stages::{stage_of, STAGES};
+    use sphere::model::synthetic::synthetic_frame;
+    use sphere::model::{Config, Engine, EngineOptions, Weights};
+
+    let cfg = Config::named(&args.config)?;
+    let weights = match &args.weights {
+        Some(p) => Weights::read(p)?,
+        None => random_weights(&cfg, 1),
+    };
+    let backend = args.backend.open()?;
+    let t0 = Instant::now();
+    let mut engine = Engine::new(&backend, &cfg, &weights, EngineOptions::default())?;
+    let build = t0.elapsed().as_secs_f64();
+    let frame = synthetic_frame(&cfg, 7);
+    let t0 = Instant::now();
+    engine.run(&frame)?;
+    let first = t0.elapsed().as_secs_f64();
+    let mut totals = Vec::new();
+    let mut per_stage: Vec<Vec<f64>> = vec![Vec::new(); STAGES.len()];
+    let mut flops = vec![0u64; STAGES.len()];
+    for _ in 0..args.runs.max(1) {
+        let t0 = Instant::now();
+        engine.run(&frame)?;
+        totals.push(t0.elapsed().as_secs_f64());
+        if let Some(p) = engine.profile() {
+            let mut s = vec![0.0; STAGES.len()];
+            for n in &p.nodes {
+                let i = STAGES
+                    .iter()
+                    .position(|x| *x == stage_of(&n.name))
+                    .unwrap_or(STAGES.len() - 1);
+                s[i] += n.seconds;
+            }
+            flops = vec![0u64; STAGES.len()];
+            for n in &p.nodes {
+                let i = STAGES
+                    .iter()
+                    .position(|x| *x == stage_of(&n.name))
+                    .unwrap_or(STAGES.len() - 1);
+                flops[i] += n.flops;
+            }
+            for (acc, v) in per_stage.iter_mut().zip(s) {
+                acc.push(v);
+            }
+        }
+    }
+    let total = median(totals);
+    let stage_times: Vec<f64> = per_stage
+        .into_iter()
+        .map(|v| if v.is_empty() { 0.0 } else { median(v) })
+        .collect();
+    let memory = engine.memory();
+    if args.json {
+        let stages: Vec<serde_json::Value> = STAGES
+            .iter()
+            .zip(&stage_times)
+            .zip(&flops)
+            .map(|((name, t), f)| serde_json::json!({"stage": name, "seconds": t, "gflop": *f as f64 / 1e9}))
+            .collect();
+        let out = serde_json::json!({
+            "config": cfg.name, "backend": backend.name(), "build_seconds": build,
+            "first_run_seconds": first, "median_seconds": total, "runs": args.runs,
+            "stages": stages,
+            "planned_activation_bytes": memory.map(|m| m.0),
+            "naive_activation_bytes": memory.map(|m| m.1),
+            "weight_bytes": memory.map(|m| m.2),
+        });
+        println!("{}", serde_json::to_string_pretty(&out)?);
+        return Ok(());
+    }
+    println!(
+        "config {} on {}: build {build:.2} s, first run {first:.2} s",
+        cfg.name,
+        backend.name()
+    );
+    let staged: f64 = stage_times.iter().sum();
+    println!(
+        "{:<34} {:>10} {:>7} {:>9} {:>9}",
+        "stage", "ms", "share", "GFLOP", "GFLOP/s"
+    );
+    for ((name, t), f) in STAGES.iter().zip(&stage_times).zip(&flops) {
+        let gf = *f as f64 / 1e9;
+        println!(
+            "{name:<34} {:>10.1} {:>6.1}% {gf:>9.2} {:>9.2}",
+            t * 1e3,
+            100.0 * t / staged.max(1e-12),
+            if *t > 0.0 { gf / t } else { 0.0 }
+        );
+    }
+    println!(
+        "{:<34} {:>10.1}  (sum of node times)",
+        "total (device)",
+        staged * 1e3
+    );
+    println!(
+        "{:<34} {:>10.1}  (median of {} runs, wall clock)",
+        "total per frame",
+        total * 1e3,
+        args.runs
+    );
+    if let Some((planned, naive, weights)) = memory {
+        let mib = |b: u64| b as f64 / (1 << 20) as f64;
+        println!(
+            "device memory: activations planned {:.1} MiB (naive {:.1} MiB), weights {:.1} MiB, total {:.1} MiB",
+            mib(planned),
+            mib(naive),
+            mib(weights),
+            mib(planned + weights)
         );
     }
     Ok(())

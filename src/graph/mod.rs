@@ -257,6 +257,18 @@ impl Executor {
         }
     }
 
+    /// Device memory: (planned activation bytes, naive activation bytes, constant
+    /// bytes); None on the cpu backend.
+    pub fn memory(&self) -> Option<(u64, u64, u64)> {
+        match self {
+            Executor::Gpu(e) => {
+                let p = e.memory_plan();
+                Some((p.planned_bytes(), p.naive_bytes(), e.const_bytes()))
+            }
+            Executor::Cpu(_) => None,
+        }
+    }
+
     /// Per-node times of the last run, when measured.
     pub fn profile(&self) -> Option<&profile::Profile> {
         match self {

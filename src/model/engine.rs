@@ -77,6 +77,8 @@ pub struct Engine {
     occupancy: Option<ValueId>,
     /// Names of the scene graph's outputs, in output order.
     outputs: Vec<String>,
+    /// Per-node times of the last `run` (image encoder summed over its frames).
+    last_profile: Option<Profile>,
 }
 
 fn to_u8(t: &HostTensor) -> Vec<u8> {
@@ -174,6 +176,7 @@ impl Engine {
             projections,
             occupancy,
             outputs,
+            last_profile: None,
         })
     }
 
@@ -214,12 +217,24 @@ impl Engine {
             ));
         }
         let mut stages = BTreeMap::new();
+        let mut image_profile: Option<Profile> = None;
         let mut features: Option<Vec<f32>> = None;
         let mut per = 0;
         let mut shape = Vec::new();
         for (t, view) in frame.views.iter().enumerate() {
             let Some(view) = view else { continue };
             let f = self.encode_image(&view.image)?;
+            if let Some(p) = self.image.profile() {
+                match &mut image_profile {
+                    None => image_profile = Some(p.clone()),
+                    Some(acc) => {
+                        for (a, n) in acc.nodes.iter_mut().zip(&p.nodes) {
+                            a.seconds += n.seconds;
+                            a.flops += n.flops;
+                        }
+                    }
+                }
+            }
             let buf = features.get_or_insert_with(|| {
                 per = f.len();
                 shape = f.shape.clone();
@@ -241,6 +256,13 @@ impl Engine {
             inputs.push((o, &occ));
         }
         let outs = self.scene.run(&inputs)?;
+        self.last_profile = match (image_profile, self.scene.profile()) {
+            (Some(mut p), Some(scene)) => {
+                p.nodes.extend(scene.nodes.iter().cloned());
+                Some(p)
+            }
+            _ => None,
+        };
         if self.options.keep_stages {
             stages.insert("O".into(), occ.clone());
         }
@@ -263,8 +285,16 @@ impl Engine {
         Ok(pred)
     }
 
-    /// Per-node times of the last run: image encoder (last frame encoded), scene graph.
-    pub fn profiles(&self) -> (Option<&Profile>, Option<&Profile>) {
-        (self.image.profile(), self.scene.profile())
+    /// Per-node times of the last `run`: the image encoder's nodes (summed over the
+    /// frames it encoded), then the scene graph's.
+    pub fn profile(&self) -> Option<&Profile> {
+        self.last_profile.as_ref()
+    }
+
+    /// Device memory of both graphs: (planned activation bytes, naive activation
+    /// bytes, weight bytes); None on the cpu backend.
+    pub fn memory(&self) -> Option<(u64, u64, u64)> {
+        let (a, b) = (self.image.memory()?, self.scene.memory()?);
+        Some((a.0 + b.0, a.1 + b.1, a.2 + b.2))
     }
 }
