@@ -1,0 +1,147 @@
+"""Held-out evaluation with the PyTorch reference (full forward, eval mode), SPEC section 7.
+
+    .venv-ref/bin/python tools/train/evaluate.py --weights assets/model/small.safetensors \
+        --data out/synth_val [--anchors 64 256 1024] [--prior-data out/synth_train] \
+        [--json out/eval.json]
+
+Per frame: mask = gt != 255 (gt already has 255 on .invalid voxels and on raw ids whose
+class is 0); an N x N int64 confusion matrix accumulated over all frames;
+IoU_c = tp / (tp + fp + fn + 1e-15); mIoU over classes 1..N-1 (absent classes count,
+with IoU 0, as the official evaluator does); SC IoU with classes 1..N-1 as "occupied",
+precision and recall.
+Variants: V_SSC (= V_voxel + V_gauss, the model's output) at each --anchors K, and
+V_voxel alone (K-independent). Baselines: all-empty, and with --prior-data a
+positional prior (each voxel gets its most frequent training class).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+import data  # noqa: E402
+from sphere_ref import st  # noqa: E402
+from sphere_ref.config import config_from_dict  # noqa: E402
+from sphere_ref.model import SPHERE  # noqa: E402
+
+CLASSES = ["empty", "car", "bicycle", "motorcycle", "truck", "other-vehicle", "person",
+           "bicyclist", "motorcyclist", "road", "parking", "sidewalk", "other-ground",
+           "building", "fence", "vegetation", "trunk", "terrain", "pole", "traffic-sign"]
+
+
+def confusion(pred: np.ndarray, gt: np.ndarray, n: int) -> np.ndarray:
+    m = gt != 255
+    return np.bincount(gt[m].astype(np.int64) * n + pred[m].astype(np.int64),
+                       minlength=n * n).reshape(n, n)
+
+
+def metrics(cm: np.ndarray) -> dict:
+    n = cm.shape[0]
+    tp = np.diag(cm).astype(np.float64)
+    fp = cm.sum(0) - tp
+    fn = cm.sum(1) - tp
+    iou = tp / (tp + fp + fn + 1e-15)
+    occ_tp = cm[1:, 1:].sum()
+    occ_fp = cm[0, 1:].sum()
+    occ_fn = cm[1:, 0].sum()
+    return {
+        "sc_iou": float(occ_tp / (occ_tp + occ_fp + occ_fn + 1e-15)),
+        "sc_precision": float(occ_tp / (occ_tp + occ_fp + 1e-15)),
+        "sc_recall": float(occ_tp / (occ_tp + occ_fn + 1e-15)),
+        "miou": float(iou[1:].mean()),
+        "iou": {CLASSES[c]: float(iou[c]) for c in range(1, n)},
+        "present_gt": {CLASSES[c]: int(cm[c].sum()) for c in range(1, n)},
+        "present_any": [CLASSES[c] for c in range(1, n) if cm[c].sum() + cm[:, c].sum() > 0],
+    }
+
+
+def load_model(path):
+    sd, meta = st.load(path)
+    cfg = config_from_dict(json.loads(meta["sphere.config"]))
+    model = SPHERE(cfg)
+    model.load_state_dict(sd)
+    model.eval()
+    return model, cfg
+
+
+def positional_prior(root, lut, n):
+    counts = None
+    frames = data.list_frames(root)
+    for seq, fr in frames:
+        gt = data.load_gt(seq, fr, lut).reshape(-1)
+        m = np.nonzero(gt != 255)[0]
+        c = np.bincount(m * n + gt[m].astype(np.int64), minlength=gt.size * n).astype(np.int32)
+        counts = c if counts is None else counts + c
+    # voxels never valid in training -> empty (argmax of all zeros is class 0)
+    return counts.reshape(-1, n).argmax(1).astype(np.uint8), len(frames)
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--weights", default="assets/model/small.safetensors")
+    ap.add_argument("--data", default="out/synth_val")
+    ap.add_argument("--anchors", type=int, nargs="*", default=None)
+    ap.add_argument("--prior-data", default=None)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--json", default=None)
+    ap.add_argument("--frames", type=int, default=0, help="use only the first N frames (0 = all)")
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    model, cfg = load_model(args.weights)
+    N = cfg.classes
+    lut = data.completion_lut()
+    frames = data.list_frames(args.data)
+    if args.frames:
+        frames = frames[:args.frames]
+    ks = args.anchors or [cfg.anchors]
+    cms = {f"V_SSC K={k}": np.zeros((N, N), np.int64) for k in ks}
+    cms["V_voxel"] = np.zeros((N, N), np.int64)
+    cms["baseline all-empty"] = np.zeros((N, N), np.int64)
+    prior = None
+    if args.prior_data:
+        prior, nprior = positional_prior(args.prior_data, lut, N)
+        cms[f"baseline positional prior ({nprior} training frames)"] = np.zeros((N, N), np.int64)
+    cache = data.FrameCache(cfg, lut)
+    t_all = time.time()
+    base_cfg = cfg
+    for seq, fr in frames:
+        images, mats, pts, gt = cache.get(seq, fr)
+        gt = gt.numpy().reshape(-1)
+        t0 = time.time()
+        for k in ks:
+            model.cfg = base_cfg.replace(anchors=k)
+            with torch.no_grad():
+                out = model(images, mats, pts)
+            cms[f"V_SSC K={k}"] += confusion(out["labels"].numpy().reshape(-1), gt, N)
+            if k == ks[0]:
+                vv = torch.argmax(out["V_voxel"], dim=0).numpy().reshape(-1)
+                cms["V_voxel"] += confusion(vv, gt, N)
+        model.cfg = base_cfg
+        cms["baseline all-empty"] += confusion(np.zeros_like(gt), gt, N)
+        if prior is not None:
+            cms[[k for k in cms if k.startswith("baseline positional")][0]] += confusion(prior, gt, N)
+        print(f"{os.path.basename(seq)}/{fr:06d}: {time.time() - t0:.1f} s", flush=True)
+    res = {"weights": args.weights, "data": args.data, "frames": len(frames),
+           "seconds": round(time.time() - t_all, 1), "results": {k: metrics(v) for k, v in cms.items()}}
+    for name, m in res["results"].items():
+        print(f"{name:45s} SC IoU {100 * m['sc_iou']:6.2f} (P {100 * m['sc_precision']:5.1f} "
+              f"R {100 * m['sc_recall']:5.1f})  mIoU {100 * m['miou']:6.2f}")
+    main_key = f"V_SSC K={ks[0]}"
+    print(f"per class ({main_key}):")
+    for c, v in res["results"][main_key]["iou"].items():
+        print(f"  {c:14s} {100 * v:6.2f}  gt voxels {res['results'][main_key]['present_gt'][c]}")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(res, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()
