@@ -17,5 +17,6 @@ pub use gpu::{GpuContext, GpuOptions};
 pub use graph::{Executor, Graph, ValueId};
 pub use tensor::{DType, HostTensor};
 pub mod backend;
+pub mod complete;
 pub mod model;
 pub mod selfcheck;

@@ -16,6 +16,8 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// Complete whole sequences: predictions in the official submission layout.
+    Complete(cli::complete::CompleteArgs),
     /// Show the adapters, the chosen one's features and limits, and run a self-check.
     Info(cli::info::InfoArgs),
     /// Convert a voxel .label file to .npy and/or .ply.
@@ -29,6 +31,7 @@ enum Command {
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match &cli.command {
+        Command::Complete(args) => cli::complete::run_cli(args),
         Command::Info(args) => cli::info::run(args),
         Command::Bench(args) => cli::bench::run(args),
         Command::Export(args) => cli::export::run(args),

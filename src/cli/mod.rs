@@ -1,6 +1,7 @@
 //! Subcommands of the `sphere` binary, one module each.
 pub mod bench;
 pub mod common;
+pub mod complete;
 pub mod eval;
 pub mod export;
 pub mod info;

@@ -1,0 +1,213 @@
+//! `sphere complete`: scene completion over whole sequences, written in the official
+//! submission layout.
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+use anyhow::Context;
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+
+use sphere::complete::job::{list_frames, parse_shard, remove_stale_temp_files, shard};
+use sphere::complete::load::{DepthSource, FrameLoader};
+use sphere::complete::{run, Exports, RunOptions};
+use sphere::data::layout::{frame_name, Sequence};
+use sphere::data::{Dataset, VoxelGrid};
+use sphere::eval::{evaluate_frames, FrameFiles, Report};
+use sphere::model::stages::STAGES;
+use sphere::model::{Config, Engine, EngineOptions, Weights};
+
+use super::common::BackendArgs;
+
+#[derive(Args, Debug)]
+pub struct CompleteArgs {
+    /// Dataset root: ROOT/sequences/SS/{image_2, calib.txt, poses.txt, ...}.
+    #[arg(long, value_name = "ROOT")]
+    pub data: PathBuf,
+    /// Sequences to complete, comma-separated.
+    #[arg(long, value_name = "SS,..", value_delimiter = ',', required = true)]
+    pub sequences: Vec<String>,
+    /// Output root: OUT/sequences/SS/predictions/NNNNNN.label.
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// Config: a shipped name (full, small, tiny) or a JSON file (default: the weights').
+    #[arg(long)]
+    pub config: Option<String>,
+    /// Weights (safetensors, SPEC §5 names).
+    #[arg(long)]
+    pub weights: Option<PathBuf>,
+    /// Temporal frame offsets, comma-separated (default: the config's), e.g. 0,-3,-6.
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+    pub frames: Option<Vec<i64>>,
+    /// Depth source: `auto` (velodyne/NNNNNN.bin or depth/NNNNNN.png in the dataset),
+    /// `none`, or a root with the same layout.
+    #[arg(long, default_value = "auto")]
+    pub depth: String,
+    /// Also write npy and/or ply per frame (OUT/sequences/SS/{npy,ply}/).
+    #[arg(long, value_delimiter = ',')]
+    pub export: Vec<String>,
+    /// Score the predictions against voxels/*.label at the end.
+    #[arg(long)]
+    pub eval: bool,
+    /// Run only shard i of n (frames k with k mod n = i), e.g. 0/4.
+    #[arg(long)]
+    pub shard: Option<String>,
+    /// Skip frames whose prediction exists.
+    #[arg(long)]
+    pub resume: bool,
+    /// Predict every image, not only the frames with voxel ground truth.
+    #[arg(long)]
+    pub all_frames: bool,
+    /// Decode frames one after another instead of overlapping with the device.
+    #[arg(long)]
+    pub no_overlap: bool,
+    /// Label map: semantickitti or kitti360.
+    #[arg(long, default_value = "semantickitti")]
+    pub dataset: Dataset,
+    #[command(flatten)]
+    pub backend: BackendArgs,
+}
+
+fn load_config(args: &CompleteArgs, weights: &Weights) -> anyhow::Result<Config> {
+    let mut cfg = match &args.config {
+        Some(c) if c.ends_with(".json") => Config::read(std::path::Path::new(c))?,
+        Some(c) => Config::named(c)?,
+        None => weights
+            .config
+            .clone()
+            .context("the weights carry no sphere.config metadata; pass --config")?,
+    };
+    if let Some(frames) = &args.frames {
+        cfg.frames = frames.clone();
+        cfg = Config::parse(&cfg.to_json(), "--frames")?;
+    }
+    Ok(cfg)
+}
+
+pub fn run_cli(args: &CompleteArgs) -> anyhow::Result<()> {
+    let weights_path = args
+        .weights
+        .as_ref()
+        .context("no --weights given (the embedded default model is not part of this build yet)")?;
+    let weights = Weights::read(weights_path)?;
+    let cfg = load_config(args, &weights)?;
+    let mut exports = Exports::default();
+    for e in &args.export {
+        match e.as_str() {
+            "npy" => exports.npy = true,
+            "ply" => exports.ply = true,
+            other => anyhow::bail!("--export {other:?}: expected npy and/or ply"),
+        }
+    }
+    let depth = match args.depth.as_str() {
+        "none" => DepthSource::None,
+        "auto" => DepthSource::Root(args.data.clone()),
+        dir => DepthSource::Root(PathBuf::from(dir)),
+    };
+    let mut frames = list_frames(&args.data, &args.sequences, args.all_frames)?;
+    if let Some(s) = &args.shard {
+        let (i, n) = parse_shard(s).map_err(anyhow::Error::msg)?;
+        frames = shard(frames, i, n);
+    }
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    if args.resume {
+        let n = remove_stale_temp_files(&args.out, &args.sequences);
+        if n > 0 {
+            eprintln!("removed {n} temporary files left by an interrupted run");
+        }
+    }
+
+    let backend = args.backend.open()?;
+    eprintln!(
+        "config {} on {}, {} frames",
+        cfg.name,
+        backend.name(),
+        frames.len()
+    );
+    let mut engine = Engine::new(&backend, &cfg, &weights, EngineOptions::default())?;
+    let loader = FrameLoader::new(&args.data, &cfg, depth);
+
+    let stop = Arc::new(AtomicBool::new(false));
+    {
+        let stop = stop.clone();
+        // A second Ctrl-C (or a failure to install the handler) falls back to the default.
+        let _ = ctrlc::set_handler(move || {
+            if stop.swap(true, Ordering::SeqCst) {
+                std::process::exit(130);
+            }
+            eprintln!("\ninterrupted: finishing the current frame, then stopping");
+        });
+    }
+    let bar = ProgressBar::new(frames.len() as u64);
+    if let Ok(style) = ProgressStyle::with_template(
+        "{prefix} [{bar:40}] {pos}/{len} frames, {per_sec}, {eta} left",
+    ) {
+        bar.set_style(style.progress_chars("=> "));
+    }
+    bar.set_prefix("completing");
+    let opts = RunOptions {
+        out: args.out.clone(),
+        map: args.dataset.label_map(),
+        exports,
+        resume: args.resume,
+        overlap: !args.no_overlap,
+        stop: &stop,
+    };
+    let summary = run(&mut engine, loader, &frames, &opts, |_| bar.inc(1));
+    bar.finish_and_clear();
+
+    let done = summary.done.len();
+    println!(
+        "{done} frames completed, {} skipped (already done), {} failed in {:.1} s ({:.2} frames/s)",
+        summary.skipped,
+        summary.failed.len(),
+        summary.seconds,
+        done as f64 / summary.seconds.max(1e-9)
+    );
+    let device: f64 = summary.stage_seconds.iter().sum();
+    if device > 0.0 {
+        println!("device time per stage (all frames):");
+        for (name, s) in STAGES.iter().zip(&summary.stage_seconds) {
+            println!("  {name:<34} {:>9.2} s {:>6.1}%", s, 100.0 * s / device);
+        }
+    }
+    if args.eval && !summary.interrupted {
+        let grid = VoxelGrid::SEMANTIC_KITTI;
+        let map = args.dataset.label_map();
+        // Every frame of this run (done now or earlier) that has voxel ground truth.
+        let scored: Vec<FrameFiles> = frames
+            .iter()
+            .filter_map(|f| {
+                let gt = Sequence::new(&args.data, &f.sequence);
+                let files = FrameFiles {
+                    sequence: f.sequence.clone(),
+                    frame: frame_name(f.frame),
+                    gt_label: gt.voxels(f.frame, "label"),
+                    gt_invalid: gt.voxels(f.frame, "invalid"),
+                    prediction: Sequence::new(&args.out, &f.sequence).prediction(f.frame),
+                };
+                (files.gt_label.exists() && files.prediction.exists()).then_some(files)
+            })
+            .collect();
+        if scored.is_empty() {
+            println!("--eval: no frames with voxel ground truth and a prediction");
+        } else {
+            let cm = evaluate_frames(&scored, map, &grid, |_| {})?;
+            let report = Report::new(map, &args.sequences, scored.len(), &cm);
+            print!("{}", report.to_text());
+            report.write(&args.out)?;
+        }
+    }
+    if summary.interrupted {
+        anyhow::bail!("interrupted after {done} frames; rerun with --resume to finish");
+    }
+    if !summary.failed.is_empty() {
+        eprintln!("failed frames:");
+        for (f, e) in &summary.failed {
+            eprintln!("  {}/{:06}: {e}", f.sequence, f.frame);
+        }
+        anyhow::bail!("{} of {} frames failed", summary.failed.len(), frames.len());
+    }
+    Ok(())
+}

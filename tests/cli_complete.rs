@@ -1,0 +1,369 @@
+//! `sphere complete` end to end on a small KITTI-layout sequence built from the tiny
+//! fixtures: outputs equal the library's, `sphere eval` reads them, `--resume` after a
+//! kill and `--shard` give the bytes of one uninterrupted run, a corrupt frame is
+//! reported and skipped, Ctrl-C leaves no partial files.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::time::{Duration, Instant};
+
+use sphere::backend::Backend;
+use sphere::complete::to_submission_grid;
+use sphere::data::layout::Sequence;
+use sphere::data::voxels::read_voxel_labels;
+use sphere::data::{VoxelGrid, SEMANTIC_KITTI};
+use sphere::model::frame::{p2, projections};
+use sphere::model::{Engine, EngineOptions, FrameInput, View, Weights};
+
+const FRAMES: u32 = 6;
+
+fn fixtures() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/tiny")
+}
+
+fn weights_path() -> PathBuf {
+    fixtures().join("weights.safetensors")
+}
+
+/// ROOT/sequences/00 with FRAMES frames: the fixture images alternating, poses 0.7 m
+/// apart, the fixture points for every frame, and ground truth for frames 0, 2, 4.
+fn make_dataset(root: &Path) {
+    let fx = fixtures().join("sequence");
+    let seq = Sequence::new(root, "00");
+    for d in ["image_2", "velodyne", "voxels"] {
+        std::fs::create_dir_all(seq.dir.join(d)).unwrap();
+    }
+    std::fs::copy(fx.join("calib.txt"), seq.calib()).unwrap();
+    let mut poses = String::new();
+    for i in 0..FRAMES {
+        poses += &format!("1 0 0 0 0 1 0 0 0 0 1 {}\n", 0.7 * i as f64);
+        std::fs::copy(fx.join(format!("image_2/{:06}.png", i % 2)), seq.image(i)).unwrap();
+        std::fs::copy(fx.join("velodyne/000001.bin"), seq.velodyne(i)).unwrap();
+    }
+    std::fs::write(seq.poses(), poses).unwrap();
+    // Ground truth: a band of road (raw 40) and cars (raw 10) on every other frame.
+    let n = 256 * 256 * 32;
+    for i in (0..FRAMES).step_by(2) {
+        let labels: Vec<u16> = (0..n)
+            .map(|v| match (v % 32, v / (256 * 32)) {
+                (0..=2, 0..=100) => 40,
+                (3..=5, 20..=40) => 10,
+                _ => 0,
+            })
+            .collect();
+        std::fs::write(seq.voxels(i, "label"), bytemuck::cast_slice(&labels)).unwrap();
+        std::fs::write(seq.voxels(i, "invalid"), vec![0u8; n / 8]).unwrap();
+    }
+}
+
+fn sphere(args: &[&str]) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_sphere"));
+    c.args(args);
+    if std::env::var_os("XDG_RUNTIME_DIR").is_none() {
+        c.env("XDG_RUNTIME_DIR", std::env::temp_dir());
+    }
+    c
+}
+
+fn complete(data: &Path, out: &Path, extra: &[&str]) -> Output {
+    let weights = weights_path();
+    let mut args = vec![
+        "complete",
+        "--data",
+        data.to_str().unwrap(),
+        "--sequences",
+        "00",
+        "--out",
+        out.to_str().unwrap(),
+        "--weights",
+        weights.to_str().unwrap(),
+        "--all-frames",
+    ];
+    args.extend_from_slice(extra);
+    sphere(&args).output().unwrap()
+}
+
+fn text(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stdout).to_string() + &String::from_utf8_lossy(&o.stderr)
+}
+
+/// All files under `dir`, relative path -> bytes.
+fn tree(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap().flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                out.push((
+                    p.strip_prefix(dir).unwrap().display().to_string(),
+                    std::fs::read(&p).unwrap(),
+                ));
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+fn predictions(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    tree(dir)
+        .into_iter()
+        .filter(|(p, _)| p.contains("predictions"))
+        .collect()
+}
+
+#[test]
+fn complete_then_eval_and_outputs_equal_the_library() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (data, out) = (tmp.path().join("data"), tmp.path().join("out"));
+    make_dataset(&data);
+    let o = complete(&data, &out, &["--export", "npy,ply", "--eval"]);
+    println!("{}", text(&o));
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(
+        text(&o).contains("6 frames completed, 0 skipped (already done), 0 failed"),
+        "{}",
+        text(&o)
+    );
+    assert!(
+        text(&o).contains("voxel branch"),
+        "stage summary missing: {}",
+        text(&o)
+    );
+    let files = tree(&out);
+    for i in 0..FRAMES {
+        for f in [
+            format!("predictions/{i:06}.label"),
+            format!("npy/{i:06}.npy"),
+            format!("ply/{i:06}.ply"),
+        ] {
+            assert!(files.iter().any(|(p, _)| p.ends_with(&f)), "missing {f}");
+        }
+    }
+    assert!(out.join("scores.json").exists());
+
+    // Frame 3 through the library: the same classes, upsampled to 256x256x32.
+    let weights = Weights::read(&weights_path()).unwrap();
+    let cfg = weights.config.clone().unwrap();
+    let mut engine = Engine::new(
+        &Backend::Gpu(common::ctx().clone()),
+        &cfg,
+        &weights,
+        EngineOptions::default(),
+    )
+    .unwrap();
+    let seq = Sequence::new(&data, "00");
+    let calib = sphere::data::calib::Calib::read(&seq.calib()).unwrap();
+    let poses = sphere::data::poses::read_poses(&seq.poses()).unwrap();
+    let mats = projections(&cfg, &p2(&calib), &calib.tr().unwrap(), &poses, 3);
+    let views = cfg
+        .frames
+        .iter()
+        .zip(mats)
+        .map(|(&off, m)| {
+            m.map(|projection| View {
+                image: sphere::data::image::read_rgb(&seq.image((3 + off) as u32)).unwrap(),
+                projection,
+            })
+        })
+        .collect();
+    let points = sphere::data::points::read_points(&seq.velodyne(3)).unwrap();
+    let pred = engine
+        .run(&FrameInput {
+            views,
+            points: Some(points),
+        })
+        .unwrap();
+    let want = to_submission_grid(&pred.labels, cfg.output_grid, [256, 256, 32]).unwrap();
+    let raw = read_voxel_labels(
+        &Sequence::new(&out, "00").prediction(3),
+        &VoxelGrid::SEMANTIC_KITTI,
+    )
+    .unwrap();
+    let got = SEMANTIC_KITTI
+        .to_classes(&raw, Path::new("prediction"))
+        .unwrap();
+    assert_eq!(
+        got, want,
+        "CLI output differs from the library's prediction"
+    );
+    let present: std::collections::BTreeSet<u8> = got.iter().copied().collect();
+    assert!(present.len() > 1, "a constant prediction: {present:?}");
+
+    // sphere eval reads the submission layout and agrees with --eval.
+    let scores_dir = tmp.path().join("scores");
+    let o = sphere(&[
+        "eval",
+        "--gt",
+        data.to_str().unwrap(),
+        "--pred",
+        out.to_str().unwrap(),
+        "--sequences",
+        "00",
+        "--out",
+        scores_dir.to_str().unwrap(),
+    ])
+    .output()
+    .unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    let a: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("scores.json")).unwrap()).unwrap();
+    let b: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(scores_dir.join("scores.json")).unwrap()).unwrap();
+    assert_eq!(a["iou_completion"], b["iou_completion"]);
+    assert_eq!(a["iou_mean"], b["iou_mean"]);
+}
+
+#[test]
+fn resume_after_a_kill_gives_identical_bytes() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (data, full, killed) = (
+        tmp.path().join("data"),
+        tmp.path().join("full"),
+        tmp.path().join("killed"),
+    );
+    make_dataset(&data);
+    assert!(complete(&data, &full, &[]).status.success());
+
+    let weights = weights_path();
+    let mut child = sphere(&[
+        "complete",
+        "--data",
+        data.to_str().unwrap(),
+        "--sequences",
+        "00",
+        "--out",
+        killed.to_str().unwrap(),
+        "--weights",
+        weights.to_str().unwrap(),
+        "--all-frames",
+    ])
+    .spawn()
+    .unwrap();
+    let first = Sequence::new(&killed, "00").prediction(0);
+    let t0 = Instant::now();
+    while !first.exists() && t0.elapsed() < Duration::from_secs(120) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let partial = predictions(&killed).len();
+    println!("killed after {partial} of {FRAMES} predictions");
+    let o = complete(&data, &killed, &["--resume"]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert_eq!(
+        predictions(&killed),
+        predictions(&full),
+        "resumed outputs differ from an uninterrupted run"
+    );
+    assert!(
+        !tree(&killed).iter().any(|(p, _)| p.ends_with(".tmp")),
+        "temporary files left behind"
+    );
+    // A second resume has nothing to do.
+    let o = complete(&data, &killed, &["--resume"]);
+    assert!(
+        text(&o).contains("0 frames completed, 6 skipped"),
+        "{}",
+        text(&o)
+    );
+}
+
+#[test]
+fn shards_together_equal_one_run() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (data, one, sharded) = (
+        tmp.path().join("data"),
+        tmp.path().join("one"),
+        tmp.path().join("sharded"),
+    );
+    make_dataset(&data);
+    assert!(complete(&data, &one, &[]).status.success());
+    let a = complete(&data, &sharded, &["--shard", "0/2"]);
+    assert!(text(&a).contains("3 frames completed"), "{}", text(&a));
+    let b = complete(&data, &sharded, &["--shard", "1/2"]);
+    assert!(b.status.success(), "{}", text(&b));
+    assert_eq!(predictions(&sharded), predictions(&one));
+    let bad = complete(&data, &sharded, &["--shard", "2/2"]);
+    assert!(
+        !bad.status.success() && text(&bad).contains("0 <= i < n"),
+        "{}",
+        text(&bad)
+    );
+}
+
+#[test]
+fn a_corrupt_frame_is_reported_and_skipped() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (data, out) = (tmp.path().join("data"), tmp.path().join("out"));
+    make_dataset(&data);
+    let seq = Sequence::new(&data, "00");
+    // The last frame's image (no later frame reads it as a past view) and frame 4's points.
+    std::fs::write(seq.image(5), b"not a png").unwrap();
+    std::fs::write(seq.velodyne(4), [0u8; 10]).unwrap();
+    let o = complete(&data, &out, &[]);
+    let t = text(&o);
+    println!("{t}");
+    assert!(!o.status.success());
+    assert!(
+        t.contains("4 frames completed, 0 skipped (already done), 2 failed"),
+        "{t}"
+    );
+    assert!(t.contains("00/000005") && t.contains("000005.png"), "{t}");
+    assert!(t.contains("00/000004") && t.contains("000004.bin"), "{t}");
+    assert!(t.contains("2 of 6 frames failed"), "{t}");
+    let preds = predictions(&out);
+    assert_eq!(preds.len(), 4);
+    assert!(!preds
+        .iter()
+        .any(|(p, _)| p.ends_with("000005.label") || p.ends_with("000004.label")));
+}
+
+#[test]
+fn ctrl_c_stops_cleanly_without_partial_files() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (data, out) = (tmp.path().join("data"), tmp.path().join("out"));
+    make_dataset(&data);
+    let weights = weights_path();
+    let mut child = sphere(&[
+        "complete",
+        "--data",
+        data.to_str().unwrap(),
+        "--sequences",
+        "00",
+        "--out",
+        out.to_str().unwrap(),
+        "--weights",
+        weights.to_str().unwrap(),
+        "--all-frames",
+    ])
+    .spawn()
+    .unwrap();
+    let first = Sequence::new(&out, "00").prediction(0);
+    let t0 = Instant::now();
+    while !first.exists() && t0.elapsed() < Duration::from_secs(120) {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    let status = child.wait().unwrap();
+    let preds = predictions(&out);
+    println!("stopped with {status:?} after {} predictions", preds.len());
+    assert!(
+        !tree(&out).iter().any(|(p, _)| p.ends_with(".tmp")),
+        "temporary files left behind"
+    );
+    for (p, bytes) in &preds {
+        assert_eq!(bytes.len(), 256 * 256 * 32 * 2, "{p} is partial");
+    }
+    if preds.len() < FRAMES as usize {
+        assert!(!status.success(), "an interrupted run must not exit 0");
+    }
+}
