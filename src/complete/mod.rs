@@ -48,7 +48,7 @@ pub fn to_submission_grid(
     if from == to {
         return Ok(labels.to_vec());
     }
-    if (0..3).any(|k| from[k] == 0 || to[k] % from[k] != 0) {
+    if (0..3).any(|k| from[k] == 0 || !to[k].is_multiple_of(from[k])) {
         return Err(format!(
             "output grid {from:?} does not divide the submission grid {to:?}"
         ));
