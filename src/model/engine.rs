@@ -66,6 +66,28 @@ pub struct Prediction {
     pub stages: BTreeMap<String, HostTensor>,
 }
 
+/// Completes frames with one model on one backend.
+///
+/// Build it once (weights checked, graphs planned, weights uploaded), then call
+/// [`Engine::run`] per frame:
+///
+/// ```
+/// use sphere::backend::Backend;
+/// use sphere::model::random::random_weights;
+/// use sphere::model::synthetic::synthetic_frame;
+/// use sphere::model::{Config, Engine, EngineOptions};
+///
+/// let cfg = Config::named("tiny")?;
+/// let weights = random_weights(&cfg, 1); // or Weights::read(path)?
+/// // Backend::open(BackendChoice::Auto, &GpuOptions::default()) picks a GPU when there is one.
+/// let mut engine = Engine::new(&Backend::Cpu, &cfg, &weights, EngineOptions::default())?;
+/// let frame = synthetic_frame(&cfg, 0); // images, projections, points of one frame
+/// let prediction = engine.run(&frame)?;
+/// assert_eq!(prediction.labels.len(), 64 * 64 * 8); // the tiny output grid
+/// assert_eq!(prediction.anchors.len(), cfg.anchors);
+/// assert!(prediction.labels.iter().all(|&c| (c as usize) < cfg.classes));
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 pub struct Engine {
     pub config: Config,
     options: EngineOptions,
