@@ -16,6 +16,14 @@ const TILE: u32 = 8u;
 const MAX_C: u32 = 256u;
 const MAX_N: u32 = 32u;
 
+// Channels, classes, SH coefficients per class and SH degree as pipeline constants, so
+// the per-voxel loops have fixed trip counts and the compiler can keep h[], g[] and
+// y[] in registers.
+override CH: u32 = 16u;
+override NC: u32 = 20u;
+override JN: u32 = 4u;
+override DEG: u32 = 1u;
+
 @group(0) @binding(0) var<uniform> params: Params;
 @group(0) @binding(1) var<storage, read> feats: array<f32>;   // F_fused [C, X, Y, Z]
 @group(0) @binding(2) var<storage, read> gauss: array<f32>;   // [K, 11]
@@ -121,7 +129,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     let az = axis(d, params.z);
     var h: array<f32, MAX_C>;
     var sum = 0.0;
-    for (var c = 0u; c < params.c; c++) {
+    for (var c = 0u; c < CH; c++) {
         let v00 = mix(at(c, ax.i0, ay.i0, az.i0), at(c, ax.i0, ay.i0, az.i1), az.l);
         let v01 = mix(at(c, ax.i0, ay.i1, az.i0), at(c, ax.i0, ay.i1, az.i1), az.l);
         let v10 = mix(at(c, ax.i1, ay.i0, az.i0), at(c, ax.i1, ay.i0, az.i1), az.l);
@@ -129,27 +137,26 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
         h[c] = mix(mix(v00, v01, ay.l), mix(v10, v11, ay.l), ax.l);
         sum += h[c];
     }
-    let mean = sum / f32(params.c);
+    let mean = sum / f32(CH);
     var sq = 0.0;
-    for (var c = 0u; c < params.c; c++) {
+    for (var c = 0u; c < CH; c++) {
         let e = h[c] - mean;
         sq += e * e;
     }
-    let inv = 1.0 / sqrt(sq / f32(params.c) + params.eps);
-    for (var c = 0u; c < params.c; c++) {
+    let inv = 1.0 / sqrt(sq / f32(CH) + params.eps);
+    for (var c = 0u; c < CH; c++) {
         h[c] = (h[c] - mean) * inv * norm_w[c] + norm_b[c];
     }
 
     // Gaussians of this voxel's tile, in anchor order.
     var g: array<f32, MAX_N>;
-    for (var n = 0u; n < params.n; n++) { g[n] = 0.0; }
+    for (var n = 0u; n < NC; n++) { g[n] = 0.0; }
     if (params.with_gaussians != 0u) {
         let u = f32(params.u);
         let centre = (vec3<f32>(f32(a), f32(b), f32(d)) + 0.5) / u;
         let tile = ((a / TILE) * params.ty + b / TILE) * params.tz + d / TILE;
         let base = tile * (params.k + 1u);
         let count = bins[base];
-        let jn = (params.degree + 1u) * (params.degree + 1u);
         var y: array<f32, 16>;
         for (var t = 0u; t < count; t++) {
             let i = bins[base + 1u + t];
@@ -169,12 +176,12 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
             let t2 = (dd.x * r2.x + dd.y * r2.y + dd.z * r2.z) / s.z;
             let q = t0 * t0 + t1 * t1 + t2 * t2;
             let norm = max(sqrt(dd.x * dd.x + dd.y * dd.y + dd.z * dd.z), 1e-6);
-            sh(dd / norm, params.degree, &y);
+            sh(dd / norm, DEG, &y);
             let weight = gauss[p + 10u] * exp(-0.5 * q);
-            let e = i * params.n * jn;
-            for (var n = 0u; n < params.n; n++) {
+            let e = i * NC * JN;
+            for (var n = 0u; n < NC; n++) {
                 var v = 0.0;
-                for (var j = 0u; j < jn; j++) { v += y[j] * f_exp[e + n * jn + j]; }
+                for (var j = 0u; j < JN; j++) { v += y[j] * f_exp[e + n * JN + j]; }
                 g[n] += weight * v;
             }
         }
@@ -182,9 +189,9 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
 
     var best = 0u;
     var best_v = 0.0;
-    for (var n = 0u; n < params.n; n++) {
+    for (var n = 0u; n < NC; n++) {
         var s = 0.0;
-        for (var c = 0u; c < params.c; c++) { s += lin_w[n * params.c + c] * h[c]; }
+        for (var c = 0u; c < CH; c++) { s += lin_w[n * CH + c] * h[c]; }
         let logit = s + lin_b[n];
         if (params.keep_logits != 0u) {
             v_voxel[n * nv + idx] = logit;

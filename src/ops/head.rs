@@ -290,6 +290,10 @@ impl HeadSplat {
         let lin_b = const_f32(&self.linear_bias);
         let launch = |entry: &'static str, threads: usize| {
             Launch::new("head.wgsl", entry, &params)
+                .constant("CH", f[0] as f64)
+                .constant("NC", self.classes as f64)
+                .constant("JN", self.coeffs() as f64)
+                .constant("DEG", self.sh_degree as f64)
                 .bind(Bind::Input { input: 0, part: 0 })
                 .bind(Bind::Input { input: 1, part: 0 })
                 .bind(Bind::Input { input: 2, part: 0 })
