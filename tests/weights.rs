@@ -200,3 +200,18 @@ fn bad_files_and_configs() {
         "{err}"
     );
 }
+
+#[test]
+fn write_and_read_back() {
+    let cfg = Config::named("tiny").unwrap();
+    let w = sphere::model::random::random_weights(&cfg, 3);
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("random.safetensors");
+    w.write(&p, &cfg).unwrap();
+    let back = Weights::read(&p).unwrap();
+    assert_eq!(back.config.as_ref(), Some(&cfg));
+    back.check(&cfg).unwrap();
+    for name in expected_tensors(&cfg).keys() {
+        assert_eq!(back.get(name), w.get(name), "{name}");
+    }
+}

@@ -50,6 +50,10 @@ pub struct ModelBenchArgs {
     /// Print JSON instead of a table.
     #[arg(long)]
     pub json: bool,
+    /// Also save the weights used (e.g. the random ones) to this safetensors file, so
+    /// the PyTorch comparison can load the same model.
+    #[arg(long)]
+    pub write_weights: Option<std::path::PathBuf>,
 }
 
 struct Case {
@@ -175,6 +179,10 @@ fn bench_model(args: &ModelBenchArgs) -> anyhow::Result<()> {
         Some(p) => Weights::read(p)?,
         None => random_weights(&cfg, 1),
     };
+    if let Some(p) = &args.write_weights {
+        weights.write(p, &cfg)?;
+        eprintln!("wrote {}", p.display());
+    }
     let backend = args.backend.open()?;
     let t0 = Instant::now();
     let mut engine = Engine::new(&backend, &cfg, &weights, EngineOptions::default())?;

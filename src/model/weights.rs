@@ -281,6 +281,37 @@ impl Weights {
         self.tensors.values().map(|t| t.len()).sum()
     }
 
+    /// Writes the weights as f32 safetensors with the `sphere.config` metadata of
+    /// `cfg`, atomically.
+    pub fn write(&self, path: &Path, cfg: &Config) -> Result<(), WeightsError> {
+        let err = |message: String| WeightsError::File {
+            path: path.display().to_string(),
+            message,
+        };
+        let mut names: Vec<&String> = self.tensors.keys().collect();
+        names.sort();
+        let bytes: Vec<(String, Vec<u8>, Vec<usize>)> = names
+            .iter()
+            .map(|n| {
+                let t = &self.tensors[*n];
+                ((*n).clone(), t.to_bytes(), t.shape.clone())
+            })
+            .collect();
+        let views = bytes
+            .iter()
+            .map(|(n, b, s)| {
+                safetensors::tensor::TensorView::new(safetensors::Dtype::F32, s.clone(), b)
+                    .map(|v| (n.clone(), v))
+                    .map_err(|e| err(e.to_string()))
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        let mut meta = HashMap::new();
+        meta.insert("sphere.config".to_string(), cfg.to_json());
+        meta.insert("sphere.format".to_string(), "1".to_string());
+        let data = safetensors::serialize(views, Some(meta)).map_err(|e| err(e.to_string()))?;
+        crate::data::write_atomic(path, &data).map_err(|e| err(e.to_string()))
+    }
+
     /// Builds weights from tensors (tests and generated models).
     pub fn from_tensors(tensors: HashMap<String, HostTensor>, config: Option<Config>) -> Self {
         Self {
