@@ -50,7 +50,7 @@ impl Backend {
     pub fn executor(&self, graph: Graph) -> Result<Executor, GraphError> {
         Ok(match self {
             Backend::Gpu(ctx) => Executor::Gpu(Box::new(GpuExecutor::new(ctx, graph)?)),
-            Backend::Cpu => Executor::Cpu(CpuExecutor::new(graph)?),
+            Backend::Cpu => Executor::Cpu(CpuExecutor::fast(graph)?),
         })
     }
 

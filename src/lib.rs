@@ -20,3 +20,4 @@ pub mod backend;
 pub mod complete;
 pub mod model;
 pub mod selfcheck;
+pub mod viewer;

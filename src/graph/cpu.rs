@@ -9,13 +9,26 @@ use crate::tensor::HostTensor;
 
 pub struct CpuExecutor {
     graph: Graph,
+    /// Use the SIMD GEMM fast path for convolutions and matmuls (the cpu backend);
+    /// off, every op runs its plain reference (the test oracle).
+    fast: bool,
     order: Vec<usize>,
     last_use: Vec<usize>,
     profile: Option<Profile>,
 }
 
 impl CpuExecutor {
+    /// Runs every op through its plain reference: the oracle of the tests.
     pub fn new(graph: Graph) -> Result<Self, GraphError> {
+        Self::build(graph, false)
+    }
+
+    /// The cpu backend: convolutions and matmuls through the SIMD GEMM fast path.
+    pub fn fast(graph: Graph) -> Result<Self, GraphError> {
+        Self::build(graph, true)
+    }
+
+    fn build(graph: Graph, fast: bool) -> Result<Self, GraphError> {
         let order = graph.topo_order()?;
         let mut last_use = vec![0usize; graph.values.len()];
         for (s, &n) in order.iter().enumerate() {
@@ -28,6 +41,7 @@ impl CpuExecutor {
         }
         Ok(Self {
             graph,
+            fast,
             order,
             last_use,
             profile: None,
@@ -59,7 +73,11 @@ impl CpuExecutor {
             let start = Instant::now();
             let outs = {
                 let ins: Vec<&HostTensor> = node.inputs.iter().map(|v| &live[v]).collect();
-                node.op.cpu(&ins)
+                if self.fast {
+                    node.op.cpu_fast(&ins)
+                } else {
+                    node.op.cpu(&ins)
+                }
             };
             let seconds = start.elapsed().as_secs_f64();
             let in_shapes: Vec<&[usize]> = node

@@ -31,14 +31,14 @@ pub struct Conv {
 
 /// Geometry normalised to three spatial axes.
 #[derive(Clone, Copy, Debug)]
-struct Geom {
-    ic: usize,
-    oc: usize,
-    i: [usize; 3],
-    o: [usize; 3],
-    k: [usize; 3],
-    s: [usize; 3],
-    p: [usize; 3],
+pub(crate) struct Geom {
+    pub ic: usize,
+    pub oc: usize,
+    pub i: [usize; 3],
+    pub o: [usize; 3],
+    pub k: [usize; 3],
+    pub s: [usize; 3],
+    pub p: [usize; 3],
 }
 
 impl Conv {
@@ -72,7 +72,7 @@ impl Conv {
         self.weight.shape[1..].iter().product::<usize>() as u64
     }
 
-    fn geom(&self, x: &[usize]) -> Result<Geom, OpError> {
+    pub(crate) fn geom(&self, x: &[usize]) -> Result<Geom, OpError> {
         let d = self.dims();
         let w = &self.weight.shape;
         if !(d == 2 || d == 3) || self.stride.len() != d || self.padding.len() != d {

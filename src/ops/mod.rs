@@ -4,6 +4,7 @@
 pub mod cast;
 pub mod conv;
 pub mod elementwise;
+pub mod fast;
 pub mod gather;
 pub mod gaussian;
 pub mod head;
@@ -297,6 +298,22 @@ impl Op {
             Op::GaussianParams(g) => g.cpu(x, ins[1]),
             Op::Lift(_) | Op::TpvFuse(_) | Op::TopK(_) | Op::HeadSplat(_) => unreachable!(),
         }]
+    }
+
+    /// The cpu backend's implementation: the SIMD GEMM fast path for convolutions and
+    /// matrix products, the reference elsewhere.
+    pub fn cpu_fast(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
+        match self {
+            Op::Conv(c) => vec![fast::conv(c, ins[0], ins.get(1).copied())],
+            Op::MatMul => vec![fast::matmul(ins[0], ins[1], None, false)],
+            Op::Linear(l) => vec![fast::matmul(
+                ins[0],
+                &l.weight_t(),
+                l.bias.as_deref(),
+                l.relu,
+            )],
+            _ => self.cpu(ins),
+        }
     }
 
     /// The kernel launches of this op on the GPU.

@@ -1,0 +1,120 @@
+//! The cpu backend's fast path: convolutions (im2col in chunks) and matrix products
+//! through a SIMD GEMM (`matrixmultiply`, threaded). The plain references in each op
+//! module stay the test oracle; tests/fast_cpu.rs checks this path against them.
+
+use super::conv::Conv;
+use crate::tensor::HostTensor;
+
+/// Largest im2col chunk, in f32 values (16 MiB).
+const CHUNK_VALUES: usize = 4 << 20;
+
+/// `C[m, n] (row stride ldc) = A[m, k] B[k, n]` (row-major, contiguous A and B).
+fn sgemm(m: usize, k: usize, n: usize, a: &[f32], b: &[f32], c: &mut [f32], ldc: usize) {
+    if m == 0 || n == 0 {
+        return;
+    }
+    assert!(a.len() >= m * k && b.len() >= k * n && c.len() >= (m - 1) * ldc + n);
+    // SAFETY: the slices hold at least the elements the strides address (asserted).
+    unsafe {
+        matrixmultiply::sgemm(
+            m,
+            k,
+            n,
+            1.0,
+            a.as_ptr(),
+            k as isize,
+            1,
+            b.as_ptr(),
+            n as isize,
+            1,
+            0.0,
+            c.as_mut_ptr(),
+            ldc as isize,
+            1,
+        );
+    }
+}
+
+/// `A B (+ bias) (ReLU)` for `A [M, K]`, `B [K, N]`.
+pub fn matmul(a: &HostTensor, b: &HostTensor, bias: Option<&[f32]>, relu: bool) -> HostTensor {
+    let (m, k, n) = (a.shape[0], a.shape[1], b.shape[1]);
+    let mut c = vec![0.0f32; m * n];
+    sgemm(m, k, n, a.as_f32(), b.as_f32(), &mut c, n);
+    for row in c.chunks_exact_mut(n.max(1)) {
+        if let Some(bias) = bias {
+            row.iter_mut().zip(bias).for_each(|(v, b)| *v += b);
+        }
+        if relu {
+            row.iter_mut().for_each(|v| *v = v.max(0.0));
+        }
+    }
+    HostTensor::f32(&[m, n], c)
+}
+
+/// Convolution through im2col + GEMM, same epilogue as the reference.
+pub fn conv(op: &Conv, x: &HostTensor, residual: Option<&HostTensor>) -> HostTensor {
+    let g = op.geom(&x.shape).expect("shape checked by the graph");
+    let out_shape = op.out_shape(&x.shape).expect("checked");
+    let [id, ih, iw] = g.i;
+    let [od, oh, ow] = g.o;
+    let [kd, kh, kw] = g.k;
+    let taps = kd * kh * kw;
+    let kdim = g.ic * taps;
+    let npos = od * oh * ow;
+    let xv = x.as_f32();
+    let w = op.weight.as_f32(); // [OC, IC * taps], row-major already
+    let mut y = vec![0.0f32; g.oc * npos];
+    let pointwise = taps == 1 && g.s == [1, 1, 1] && g.p == [0, 0, 0];
+    if pointwise {
+        sgemm(g.oc, kdim, npos, w, xv, &mut y, npos);
+    } else {
+        let chunk = (CHUNK_VALUES / kdim.max(1)).clamp(64, npos.max(64));
+        let mut col = vec![0.0f32; kdim * chunk.min(npos)];
+        let mut p0 = 0;
+        while p0 < npos {
+            let n = chunk.min(npos - p0);
+            for ic in 0..g.ic {
+                for a in 0..kd {
+                    for b in 0..kh {
+                        for c in 0..kw {
+                            let row = ((ic * kd + a) * kh + b) * kw + c;
+                            let dst = &mut col[row * n..(row + 1) * n];
+                            for (j, v) in dst.iter_mut().enumerate() {
+                                let p = p0 + j;
+                                let (z, yy, xx) = (p / (oh * ow), (p / ow) % oh, p % ow);
+                                let iz = (z * g.s[0] + a) as isize - g.p[0] as isize;
+                                let iy = (yy * g.s[1] + b) as isize - g.p[1] as isize;
+                                let ix = (xx * g.s[2] + c) as isize - g.p[2] as isize;
+                                *v = if iz >= 0
+                                    && iy >= 0
+                                    && ix >= 0
+                                    && (iz as usize) < id
+                                    && (iy as usize) < ih
+                                    && (ix as usize) < iw
+                                {
+                                    xv[((ic * id + iz as usize) * ih + iy as usize) * iw
+                                        + ix as usize]
+                                } else {
+                                    0.0
+                                };
+                            }
+                        }
+                    }
+                }
+            }
+            sgemm(g.oc, kdim, n, w, &col[..kdim * n], &mut y[p0..], npos);
+            p0 += n;
+        }
+    }
+    let r = residual.map(|r| r.as_f32());
+    for oc in 0..g.oc {
+        let b = op.bias.as_ref().map_or(0.0, |b| b[oc]);
+        for (i, v) in y[oc * npos..(oc + 1) * npos].iter_mut().enumerate() {
+            *v += b + r.map_or(0.0, |r| r[oc * npos + i]);
+            if op.relu {
+                *v = v.max(0.0);
+            }
+        }
+    }
+    HostTensor::f32(&out_shape, y)
+}
