@@ -113,6 +113,13 @@ pub struct HeadSplat {
     pub keep_logits: bool,
 }
 
+/// One output x-plane's results: labels `[Yo * Zo]`, logits `[N, Yo * Zo]`.
+struct PlaneOut {
+    labels: Vec<u32>,
+    v_voxel: Vec<f32>,
+    v_gauss: Vec<f32>,
+}
+
 fn tiles(out: [usize; 3]) -> [usize; 3] {
     [
         out[0].div_ceil(TILE),
@@ -169,77 +176,61 @@ impl HeadSplat {
         Ok(v)
     }
 
+    /// CPU reference: every output voxel in order, every Gaussian tested.
     pub fn cpu(&self, f: &HostTensor, g: &HostTensor, e: &HostTensor) -> Vec<HostTensor> {
-        let (c_n, x_n, y_n, z_n) = (f.shape[0], f.shape[1], f.shape[2], f.shape[3]);
+        self.cpu_planes(f, g, e, 1, false)
+    }
+
+    /// The cpu backend: x-planes in parallel, each visiting only the Gaussians whose
+    /// cube spans its x (anchor order kept, so the sums are the reference's bit for bit).
+    pub fn cpu_fast(&self, f: &HostTensor, g: &HostTensor, e: &HostTensor) -> Vec<HostTensor> {
+        let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+        self.cpu_planes(f, g, e, threads, true)
+    }
+
+    fn cpu_planes(
+        &self,
+        f: &HostTensor,
+        g: &HostTensor,
+        e: &HostTensor,
+        threads: usize,
+        filter: bool,
+    ) -> Vec<HostTensor> {
+        let (x_n, y_n, z_n) = (f.shape[1], f.shape[2], f.shape[3]);
         let u = self.upsample;
         let (xo, yo, zo) = (x_n * u, y_n * u, z_n * u);
-        let (n_n, j_n, k_n) = (self.classes, self.coeffs(), g.shape[0]);
-        let v_n = xo * yo * zo;
-        let (fv, gv, ev) = (f.as_f32(), g.as_f32(), e.as_f32());
-        let at = |c: usize, i: usize, j: usize, k: usize| fv[((c * x_n + i) * y_n + j) * z_n + k];
+        let (n_n, k_n) = (self.classes, g.shape[0]);
+        let (v_n, plane) = (xo * yo * zo, yo * zo);
+        let gv = g.as_f32();
+        let mut planes: Vec<Option<PlaneOut>> = (0..xo).map(|_| None).collect();
+        let per = xo.div_ceil(threads.max(1));
+        std::thread::scope(|scope| {
+            for (t, chunk) in planes.chunks_mut(per).enumerate() {
+                scope.spawn(move || {
+                    for (i, slot) in chunk.iter_mut().enumerate() {
+                        let a = t * per + i;
+                        let cx = (a as f32 + 0.5) / u as f32;
+                        let list: Vec<usize> = (0..k_n)
+                            .filter(|&k| {
+                                let p = &gv[k * GAUSSIAN_LEN..(k + 1) * GAUSSIAN_LEN];
+                                !filter || (cx - p[0]).abs() <= 3.0 * p[3].max(p[4]).max(p[5])
+                            })
+                            .collect();
+                        *slot = Some(self.plane(f, g, e, a, &list));
+                    }
+                });
+            }
+        });
         let mut labels = vec![0u32; v_n];
         let mut v_voxel = vec![0.0f32; n_n * v_n];
         let mut v_gauss = vec![0.0f32; n_n * v_n];
-        let mut feat = vec![0.0f32; c_n];
-        for a in 0..xo {
-            let (x0, x1, lx) = source(a, u, x_n);
-            for b in 0..yo {
-                let (y0, y1, ly) = source(b, u, y_n);
-                for d in 0..zo {
-                    let (z0, z1, lz) = source(d, u, z_n);
-                    let lerp = |p: f32, q: f32, l: f32| p * (1.0 - l) + q * l;
-                    for (c, h) in feat.iter_mut().enumerate() {
-                        let v00 = lerp(at(c, x0, y0, z0), at(c, x0, y0, z1), lz);
-                        let v01 = lerp(at(c, x0, y1, z0), at(c, x0, y1, z1), lz);
-                        let v10 = lerp(at(c, x1, y0, z0), at(c, x1, y0, z1), lz);
-                        let v11 = lerp(at(c, x1, y1, z0), at(c, x1, y1, z1), lz);
-                        *h = lerp(lerp(v00, v01, ly), lerp(v10, v11, ly), lx);
-                    }
-                    let mean = feat.iter().sum::<f32>() / c_n as f32;
-                    let var =
-                        feat.iter().map(|h| (h - mean) * (h - mean)).sum::<f32>() / c_n as f32;
-                    let inv = 1.0 / (var + self.eps).sqrt();
-                    for (c, h) in feat.iter_mut().enumerate() {
-                        *h = (*h - mean) * inv * self.norm_weight[c] + self.norm_bias[c];
-                    }
-                    let idx = (a * yo + b) * zo + d;
-                    let centre = [
-                        (a as f32 + 0.5) / u as f32,
-                        (b as f32 + 0.5) / u as f32,
-                        (d as f32 + 0.5) / u as f32,
-                    ];
-                    let mut gsum = vec![0.0f32; n_n];
-                    if self.with_gaussians {
-                        for i in 0..k_n {
-                            let p = &gv[i * GAUSSIAN_LEN..(i + 1) * GAUSSIAN_LEN];
-                            splat_one(
-                                p,
-                                &ev[i * n_n * j_n..(i + 1) * n_n * j_n],
-                                centre,
-                                self.sh_degree,
-                                &mut gsum,
-                            );
-                        }
-                    }
-                    let mut best = 0;
-                    let mut best_v = f32::NEG_INFINITY;
-                    for n in 0..n_n {
-                        let w = &self.linear_weight[n * c_n..(n + 1) * c_n];
-                        let mut s = 0.0f32;
-                        for c in 0..c_n {
-                            s += w[c] * feat[c];
-                        }
-                        let logit = s + self.linear_bias[n];
-                        v_voxel[n * v_n + idx] = logit;
-                        v_gauss[n * v_n + idx] = gsum[n];
-                        let total = logit + gsum[n];
-                        if n == 0 || total > best_v {
-                            best = n;
-                            best_v = total;
-                        }
-                    }
-                    labels[idx] = best as u32;
-                }
+        for (a, p) in planes.into_iter().enumerate() {
+            let p = p.expect("every plane computed");
+            labels[a * plane..(a + 1) * plane].copy_from_slice(&p.labels);
+            for n in 0..n_n {
+                let dst = n * v_n + a * plane;
+                v_voxel[dst..dst + plane].copy_from_slice(&p.v_voxel[n * plane..(n + 1) * plane]);
+                v_gauss[dst..dst + plane].copy_from_slice(&p.v_gauss[n * plane..(n + 1) * plane]);
             }
         }
         let t = tiles([xo, yo, zo]);
@@ -250,6 +241,89 @@ impl HeadSplat {
         if self.keep_logits {
             out.push(HostTensor::f32(&[n_n, xo, yo, zo], v_voxel));
             out.push(HostTensor::f32(&[n_n, xo, yo, zo], v_gauss));
+        }
+        out
+    }
+
+    /// Output x-plane `a`, with the Gaussians `list` (in anchor order).
+    fn plane(
+        &self,
+        f: &HostTensor,
+        g: &HostTensor,
+        e: &HostTensor,
+        a: usize,
+        list: &[usize],
+    ) -> PlaneOut {
+        let (c_n, x_n, y_n, z_n) = (f.shape[0], f.shape[1], f.shape[2], f.shape[3]);
+        let u = self.upsample;
+        let (yo, zo) = (y_n * u, z_n * u);
+        let (n_n, j_n) = (self.classes, self.coeffs());
+        let plane = yo * zo;
+        let (fv, gv, ev) = (f.as_f32(), g.as_f32(), e.as_f32());
+        let at = |c: usize, i: usize, j: usize, k: usize| fv[((c * x_n + i) * y_n + j) * z_n + k];
+        let mut out = PlaneOut {
+            labels: vec![0u32; plane],
+            v_voxel: vec![0.0f32; n_n * plane],
+            v_gauss: vec![0.0f32; n_n * plane],
+        };
+        let mut feat = vec![0.0f32; c_n];
+        let (x0, x1, lx) = source(a, u, x_n);
+        for b in 0..yo {
+            let (y0, y1, ly) = source(b, u, y_n);
+            for d in 0..zo {
+                let (z0, z1, lz) = source(d, u, z_n);
+                let lerp = |p: f32, q: f32, l: f32| p * (1.0 - l) + q * l;
+                for (c, h) in feat.iter_mut().enumerate() {
+                    let v00 = lerp(at(c, x0, y0, z0), at(c, x0, y0, z1), lz);
+                    let v01 = lerp(at(c, x0, y1, z0), at(c, x0, y1, z1), lz);
+                    let v10 = lerp(at(c, x1, y0, z0), at(c, x1, y0, z1), lz);
+                    let v11 = lerp(at(c, x1, y1, z0), at(c, x1, y1, z1), lz);
+                    *h = lerp(lerp(v00, v01, ly), lerp(v10, v11, ly), lx);
+                }
+                let mean = feat.iter().sum::<f32>() / c_n as f32;
+                let var = feat.iter().map(|h| (h - mean) * (h - mean)).sum::<f32>() / c_n as f32;
+                let inv = 1.0 / (var + self.eps).sqrt();
+                for (c, h) in feat.iter_mut().enumerate() {
+                    *h = (*h - mean) * inv * self.norm_weight[c] + self.norm_bias[c];
+                }
+                let idx = b * zo + d;
+                let centre = [
+                    (a as f32 + 0.5) / u as f32,
+                    (b as f32 + 0.5) / u as f32,
+                    (d as f32 + 0.5) / u as f32,
+                ];
+                let mut gsum = vec![0.0f32; n_n];
+                if self.with_gaussians {
+                    for &i in list {
+                        let p = &gv[i * GAUSSIAN_LEN..(i + 1) * GAUSSIAN_LEN];
+                        splat_one(
+                            p,
+                            &ev[i * n_n * j_n..(i + 1) * n_n * j_n],
+                            centre,
+                            self.sh_degree,
+                            &mut gsum,
+                        );
+                    }
+                }
+                let mut best = 0;
+                let mut best_v = f32::NEG_INFINITY;
+                for n in 0..n_n {
+                    let w = &self.linear_weight[n * c_n..(n + 1) * c_n];
+                    let mut s = 0.0f32;
+                    for c in 0..c_n {
+                        s += w[c] * feat[c];
+                    }
+                    let logit = s + self.linear_bias[n];
+                    out.v_voxel[n * plane + idx] = logit;
+                    out.v_gauss[n * plane + idx] = gsum[n];
+                    let total = logit + gsum[n];
+                    if n == 0 || total > best_v {
+                        best = n;
+                        best_v = total;
+                    }
+                }
+                out.labels[idx] = best as u32;
+            }
         }
         out
     }

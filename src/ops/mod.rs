@@ -367,6 +367,8 @@ impl Op {
             Op::MatMul => 2 * n_out * ins[0][1] as u64,
             Op::Linear(l) => 2 * n_out * l.in_features() as u64,
             Op::Conv(c) => 2 * n_out * c.macs_per_output(),
+            // Per output voxel: 8 taps per channel, LayerNorm, the N x C projection.
+            Op::HeadSplat(h) => 2 * n_out * (ins[0][0] * (8 + h.classes) + 3 * ins[0][0]) as u64,
             _ => n_out,
         }
     }
