@@ -307,16 +307,16 @@ impl HeadSplat {
                 }
                 let mut best = 0;
                 let mut best_v = f32::NEG_INFINITY;
-                for n in 0..n_n {
+                for (n, &gn) in gsum.iter().enumerate() {
                     let w = &self.linear_weight[n * c_n..(n + 1) * c_n];
                     let mut s = 0.0f32;
-                    for c in 0..c_n {
-                        s += w[c] * feat[c];
+                    for (wc, fc) in w.iter().zip(&feat) {
+                        s += wc * fc;
                     }
                     let logit = s + self.linear_bias[n];
                     out.v_voxel[n * plane + idx] = logit;
-                    out.v_gauss[n * plane + idx] = gsum[n];
-                    let total = logit + gsum[n];
+                    out.v_gauss[n * plane + idx] = gn;
+                    let total = logit + gn;
                     if n == 0 || total > best_v {
                         best = n;
                         best_v = total;
