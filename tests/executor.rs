@@ -240,3 +240,36 @@ fn errors_name_the_node_or_input() {
     let err = exec.run(&[]).unwrap_err().to_string();
     assert!(err.contains("\"image\" was not supplied"), "{err}");
 }
+
+#[test]
+fn a_graph_larger_than_the_device_is_refused_before_allocating() {
+    // 2 x 40000 x 40000 f32 = 12.8 GB: more than llvmpipe's max_buffer_size per part.
+    let mut g = Graph::new();
+    let x = g.input("x", &[2, 40_000, 40_000], DType::F32);
+    let y = g.add("relu", Op::Unary(UnaryOp::Relu), &[x]).unwrap();
+    g.output(y);
+    let err = GpuExecutor::new(ctx(), g)
+        .err()
+        .expect("must be refused")
+        .to_string();
+    println!("{err}");
+    assert!(err.contains("largest storage binding"), "{err}");
+    // A memory budget: the self-check graph needs ~100 kB of activations.
+    let capped = std::sync::Arc::new(
+        sphere::GpuContext::new(&sphere::GpuOptions {
+            memory_budget: Some(10_000),
+            ..Default::default()
+        })
+        .unwrap(),
+    );
+    let (graph, _) = selfcheck::graph().unwrap();
+    let err = GpuExecutor::new(&capped, graph)
+        .err()
+        .expect("over budget")
+        .to_string();
+    println!("{err}");
+    assert!(
+        err.contains("bytes of activations, more than the 10000 bytes"),
+        "{err}"
+    );
+}

@@ -42,6 +42,9 @@ pub struct GpuOptions {
     /// Ask for a smaller max storage binding than the adapter offers (bytes).
     /// Tests use it to exercise the chunked binding of large tensors cheaply.
     pub max_storage_binding: Option<u64>,
+    /// Refuse graphs whose activations need more bytes than this (default: the
+    /// `SPHERE_MAX_DEVICE_BYTES` environment variable, else no cap).
+    pub memory_budget: Option<u64>,
 }
 
 /// An open device with what we learned about its adapter.
@@ -51,6 +54,8 @@ pub struct GpuContext {
     pub info: wgpu::AdapterInfo,
     pub features: wgpu::Features,
     pub limits: wgpu::Limits,
+    /// Largest activation memory a graph may plan, if capped.
+    pub memory_budget: Option<u64>,
     /// Compiled pipelines, shared by every executor on this device.
     pub pipelines: super::pipelines::PipelineCache,
 }
@@ -164,6 +169,11 @@ impl GpuContext {
             info,
             features,
             limits,
+            memory_budget: options.memory_budget.or_else(|| {
+                std::env::var("SPHERE_MAX_DEVICE_BYTES")
+                    .ok()
+                    .and_then(|v| v.trim().parse().ok())
+            }),
             pipelines: Default::default(),
         })
     }

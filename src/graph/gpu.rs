@@ -99,6 +99,25 @@ impl GpuExecutor {
                 .map(|p| part_bytes(&descs[v.0], p))
                 .collect()
         });
+        // Refuse what the device cannot hold before allocating anything: wgpu would
+        // otherwise report it as an uncaptured error (a panic).
+        let total: u64 = plan.planned_bytes();
+        if let Some(&big) = plan.slot_bytes.iter().max() {
+            if big > ctx.limits.max_buffer_size {
+                return Err(GraphError::Gpu(GpuError::Validation(format!(
+                    "a buffer of {big} bytes exceeds the device's max_buffer_size of {} bytes",
+                    ctx.limits.max_buffer_size
+                ))));
+            }
+        }
+        if let Some(budget) = ctx.memory_budget {
+            if total > budget {
+                return Err(GraphError::Gpu(GpuError::Validation(format!(
+                    "the graph needs {total} bytes of activations, more than the {budget} bytes \
+                     allowed (GpuOptions::memory_budget / SPHERE_MAX_DEVICE_BYTES)"
+                ))));
+            }
+        }
         let usage = wgpu::BufferUsages::STORAGE
             | wgpu::BufferUsages::COPY_DST
             | wgpu::BufferUsages::COPY_SRC;
