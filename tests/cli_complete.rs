@@ -367,3 +367,33 @@ fn ctrl_c_stops_cleanly_without_partial_files() {
         assert!(!status.success(), "an interrupted run must not exit 0");
     }
 }
+
+#[test]
+fn sequence_names_cannot_escape_the_output_directory() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (data, out) = (tmp.path().join("data"), tmp.path().join("out"));
+    make_dataset(&data);
+    for bad in ["../x", "..", "a/b", "/etc"] {
+        let weights = weights_path();
+        let o = sphere(&[
+            "complete",
+            "--data",
+            data.to_str().unwrap(),
+            "--sequences",
+            bad,
+            "--out",
+            out.to_str().unwrap(),
+            "--weights",
+            weights.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+        assert!(!o.status.success());
+        assert!(
+            text(&o).contains("is not a plain directory name"),
+            "{bad}: {}",
+            text(&o)
+        );
+    }
+    assert!(!tmp.path().join("x").exists());
+}
