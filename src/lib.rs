@@ -16,6 +16,7 @@ pub mod tensor;
 pub use gpu::{GpuContext, GpuOptions};
 pub use graph::{Executor, Graph, ValueId};
 pub use tensor::{DType, HostTensor};
+pub mod assets;
 pub mod backend;
 pub mod complete;
 pub mod model;

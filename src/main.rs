@@ -16,6 +16,8 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// Run the embedded model on the embedded demo sequence: scores and a picture.
+    Demo(cli::demo::DemoArgs),
     /// Complete whole sequences: predictions in the official submission layout.
     Complete(cli::complete::CompleteArgs),
     /// Show the adapters, the chosen one's features and limits, and run a self-check.
@@ -32,6 +34,7 @@ fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match &cli.command {
         Command::Complete(args) => cli::complete::run_cli(args),
+        Command::Demo(args) => cli::demo::run(args),
         Command::Info(args) => cli::info::run(args),
         Command::Bench(args) => cli::bench::run(args),
         Command::Export(args) => cli::export::run(args),

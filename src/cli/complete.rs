@@ -21,19 +21,20 @@ use super::common::BackendArgs;
 
 #[derive(Args, Debug)]
 pub struct CompleteArgs {
-    /// Dataset root: ROOT/sequences/SS/{image_2, calib.txt, poses.txt, ...}.
+    /// Dataset root: ROOT/sequences/SS/{image_2, calib.txt, poses.txt, ...}. Without
+    /// it, the embedded model runs on the embedded demo sequence (`sphere demo`).
     #[arg(long, value_name = "ROOT")]
-    pub data: PathBuf,
+    pub data: Option<PathBuf>,
     /// Sequences to complete, comma-separated.
-    #[arg(long, value_name = "SS,..", value_delimiter = ',', required = true)]
+    #[arg(long, value_name = "SS,..", value_delimiter = ',')]
     pub sequences: Vec<String>,
     /// Output root: OUT/sequences/SS/predictions/NNNNNN.label.
     #[arg(long, value_name = "DIR")]
-    pub out: PathBuf,
+    pub out: Option<PathBuf>,
     /// Config: a shipped name (full, small, tiny) or a JSON file (default: the weights').
     #[arg(long)]
     pub config: Option<String>,
-    /// Weights (safetensors, SPEC §5 names).
+    /// Weights (safetensors, SPEC §5 names; default: the embedded model).
     #[arg(long)]
     pub weights: Option<PathBuf>,
     /// Temporal frame offsets, comma-separated (default: the config's), e.g. 0,-3,-6.
@@ -84,12 +85,58 @@ fn load_config(args: &CompleteArgs, weights: &Weights) -> anyhow::Result<Config>
     Ok(cfg)
 }
 
+/// The weights of `--weights`, or the embedded default model.
+pub fn load_weights(path: Option<&PathBuf>) -> anyhow::Result<Weights> {
+    match path {
+        Some(p) => Ok(Weights::read(p)?),
+        None => {
+            let bytes = sphere::assets::DEFAULT_MODEL.context(
+                "this build has no embedded model (assets/model/small.safetensors); pass --weights",
+            )?;
+            Ok(Weights::from_bytes(bytes, "embedded model")?)
+        }
+    }
+}
+
 pub fn run_cli(args: &CompleteArgs) -> anyhow::Result<()> {
-    let weights_path = args
-        .weights
-        .as_ref()
-        .context("no --weights given (the embedded default model is not part of this build yet)")?;
-    let weights = Weights::read(weights_path)?;
+    let Some(data) = &args.data else {
+        return super::demo::run(&super::demo::DemoArgs {
+            out: args
+                .out
+                .clone()
+                .unwrap_or_else(|| PathBuf::from("sphere-demo")),
+            weights: args.weights.clone(),
+            backend: args.backend.clone(),
+        });
+    };
+    anyhow::ensure!(
+        !args.sequences.is_empty(),
+        "--sequences is required with --data"
+    );
+    let out = args.out.as_ref().context("--out is required with --data")?;
+    run_job_and_finish(args, data, out)
+}
+
+/// Completes `args.sequences` of `data` into `out`, then reports (and scores with --eval).
+pub fn run_job_and_finish(
+    args: &CompleteArgs,
+    data: &std::path::Path,
+    out: &std::path::Path,
+) -> anyhow::Result<()> {
+    let result = complete_job(args, data, out)?;
+    finish(args, data, out, result)
+}
+
+/// Runs the job; returns the frames and the summary.
+fn complete_job(
+    args: &CompleteArgs,
+    data: &std::path::Path,
+    out: &std::path::Path,
+) -> anyhow::Result<(
+    Vec<sphere::complete::job::JobFrame>,
+    sphere::complete::Summary,
+)> {
+    let weights = load_weights(args.weights.as_ref())?;
     let cfg = load_config(args, &weights)?;
     let mut exports = Exports::default();
     for e in &args.export {
@@ -101,18 +148,17 @@ pub fn run_cli(args: &CompleteArgs) -> anyhow::Result<()> {
     }
     let depth = match args.depth.as_str() {
         "none" => DepthSource::None,
-        "auto" => DepthSource::Root(args.data.clone()),
+        "auto" => DepthSource::Root(data.to_path_buf()),
         dir => DepthSource::Root(PathBuf::from(dir)),
     };
-    let mut frames = list_frames(&args.data, &args.sequences, args.all_frames)?;
+    let mut frames = list_frames(data, &args.sequences, args.all_frames)?;
     if let Some(s) = &args.shard {
         let (i, n) = parse_shard(s).map_err(anyhow::Error::msg)?;
         frames = shard(frames, i, n);
     }
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("creating {}", args.out.display()))?;
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     if args.resume {
-        let n = remove_stale_temp_files(&args.out, &args.sequences);
+        let n = remove_stale_temp_files(out, &args.sequences);
         if n > 0 {
             eprintln!("removed {n} temporary files left by an interrupted run");
         }
@@ -126,7 +172,7 @@ pub fn run_cli(args: &CompleteArgs) -> anyhow::Result<()> {
         frames.len()
     );
     let mut engine = Engine::new(&backend, &cfg, &weights, EngineOptions::default())?;
-    let loader = FrameLoader::new(&args.data, &cfg, depth);
+    let loader = FrameLoader::new(data, &cfg, depth);
 
     let stop = Arc::new(AtomicBool::new(false));
     {
@@ -147,7 +193,7 @@ pub fn run_cli(args: &CompleteArgs) -> anyhow::Result<()> {
     }
     bar.set_prefix("completing");
     let opts = RunOptions {
-        out: args.out.clone(),
+        out: out.to_path_buf(),
         map: args.dataset.label_map(),
         exports,
         resume: args.resume,
@@ -156,7 +202,19 @@ pub fn run_cli(args: &CompleteArgs) -> anyhow::Result<()> {
     };
     let summary = run(&mut engine, loader, &frames, &opts, |_| bar.inc(1));
     bar.finish_and_clear();
+    Ok((frames, summary))
+}
 
+/// Prints the summary, scores with `--eval`, and turns failures into the exit status.
+fn finish(
+    args: &CompleteArgs,
+    data: &std::path::Path,
+    out: &std::path::Path,
+    (frames, summary): (
+        Vec<sphere::complete::job::JobFrame>,
+        sphere::complete::Summary,
+    ),
+) -> anyhow::Result<()> {
     let done = summary.done.len();
     println!(
         "{done} frames completed, {} skipped (already done), {} failed in {:.1} s ({:.2} frames/s)",
@@ -179,13 +237,13 @@ pub fn run_cli(args: &CompleteArgs) -> anyhow::Result<()> {
         let scored: Vec<FrameFiles> = frames
             .iter()
             .filter_map(|f| {
-                let gt = Sequence::new(&args.data, &f.sequence);
+                let gt = Sequence::new(data, &f.sequence);
                 let files = FrameFiles {
                     sequence: f.sequence.clone(),
                     frame: frame_name(f.frame),
                     gt_label: gt.voxels(f.frame, "label"),
                     gt_invalid: gt.voxels(f.frame, "invalid"),
-                    prediction: Sequence::new(&args.out, &f.sequence).prediction(f.frame),
+                    prediction: Sequence::new(out, &f.sequence).prediction(f.frame),
                 };
                 (files.gt_label.exists() && files.prediction.exists()).then_some(files)
             })
@@ -196,7 +254,7 @@ pub fn run_cli(args: &CompleteArgs) -> anyhow::Result<()> {
             let cm = evaluate_frames(&scored, map, &grid, |_| {})?;
             let report = Report::new(map, &args.sequences, scored.len(), &cm);
             print!("{}", report.to_text());
-            report.write(&args.out)?;
+            report.write(out)?;
         }
     }
     if summary.interrupted {

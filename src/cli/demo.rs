@@ -1,0 +1,72 @@
+//! `sphere demo` (also `sphere complete` without `--data`): the embedded model on the
+//! embedded demo sequence — predictions, scores and a picture.
+use std::path::PathBuf;
+
+use clap::Args;
+
+use sphere::assets::{write_demo_dataset, DEMO_SEQUENCE};
+use sphere::data::image::write_rgb_png;
+use sphere::data::layout::Sequence;
+use sphere::data::voxels::{read_completion_target, read_voxel_labels};
+use sphere::data::{Dataset, VoxelGrid, SEMANTIC_KITTI};
+use sphere::viewer::bev::{birds_eye, side_by_side};
+
+use super::common::BackendArgs;
+use super::complete::{run_job_and_finish, CompleteArgs};
+
+#[derive(Args, Debug, Clone)]
+pub struct DemoArgs {
+    /// Where the demo input, predictions, scores and picture go.
+    #[arg(long, default_value = "sphere-demo")]
+    pub out: PathBuf,
+    /// Weights to use instead of the embedded model.
+    #[arg(long)]
+    pub weights: Option<PathBuf>,
+    #[command(flatten)]
+    pub backend: BackendArgs,
+}
+
+pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
+    let input = args.out.join("input");
+    write_demo_dataset(&input)?;
+    println!("demo sequence written to {}", input.display());
+    let job = CompleteArgs {
+        data: Some(input.clone()),
+        sequences: vec![DEMO_SEQUENCE.to_string()],
+        out: Some(args.out.clone()),
+        config: None,
+        weights: args.weights.clone(),
+        frames: None,
+        depth: "auto".into(),
+        export: Vec::new(),
+        eval: true,
+        shard: None,
+        resume: false,
+        all_frames: true,
+        no_overlap: false,
+        dataset: Dataset::SemanticKitti,
+        backend: args.backend.clone(),
+    };
+    run_job_and_finish(&job, &input, &args.out)?;
+
+    // Picture of frame 0: prediction | ground truth, seen from above.
+    let grid = VoxelGrid::SEMANTIC_KITTI;
+    let pred_path = Sequence::new(&args.out, DEMO_SEQUENCE).prediction(0);
+    let pred = SEMANTIC_KITTI.to_classes(&read_voxel_labels(&pred_path, &grid)?, &pred_path)?;
+    let gt_seq = Sequence::new(&input, DEMO_SEQUENCE);
+    let gt = read_completion_target(&gt_seq.voxels(0, "label"), &grid, &SEMANTIC_KITTI)?;
+    let picture = side_by_side(
+        &[
+            birds_eye(&pred, grid.dims, &SEMANTIC_KITTI, 2),
+            birds_eye(&gt, grid.dims, &SEMANTIC_KITTI, 2),
+        ],
+        16,
+    );
+    let png = args.out.join("demo.png");
+    write_rgb_png(&png, &picture)?;
+    println!(
+        "picture (bird's-eye view, prediction left, ground truth right): {}",
+        png.display()
+    );
+    Ok(())
+}
