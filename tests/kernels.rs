@@ -281,3 +281,40 @@ fn cast_f32_f16_round_trip() {
         common::assert_close("f16 round trip", &back, &x, 0.0, 1e-3);
     }
 }
+
+#[test]
+fn pointwise_conv_as_gemm() {
+    // 1x1, stride 1, IC and positions multiples of 4: the GEMM path (shaders/pointwise.wgsl),
+    // odd output channel counts included; with bias, ReLU and a residual.
+    for (ic, oc, dims, relu, residual) in [
+        (8, 12, vec![16, 20], true, false),
+        (16, 13, vec![7, 8, 4], false, true),
+        (128, 17, vec![4, 12], true, true),
+        (4, 1, vec![1, 4], false, false),
+    ] {
+        let mut wshape = vec![oc, ic];
+        wshape.extend(std::iter::repeat_n(1, dims.len()));
+        let mut xshape = vec![ic];
+        xshape.extend(&dims);
+        let mut yshape = vec![oc];
+        yshape.extend(&dims);
+        let conv = Conv::new(
+            random_tensor(&wshape, 40),
+            Some(random_values(oc, 41)),
+            1,
+            0,
+        )
+        .relu(relu)
+        .with_residual(residual);
+        let mut ins = vec![random_tensor(&xshape, 42)];
+        if residual {
+            ins.push(random_tensor(&yshape, 43));
+        }
+        assert_eq!(common::dispatches(ctx(), Op::Conv(conv.clone()), &ins), 1);
+        check(
+            &format!("pointwise {ic}->{oc} {dims:?} relu={relu} residual={residual}"),
+            Op::Conv(conv),
+            &ins,
+        );
+    }
+}

@@ -17,6 +17,10 @@ pub const SOURCES: &[(&str, &str)] = &[
     ),
     ("conv.wgsl", include_str!("../../shaders/conv.wgsl")),
     (
+        "pointwise.wgsl",
+        include_str!("../../shaders/pointwise.wgsl"),
+    ),
+    (
         "maxpool2d.wgsl",
         include_str!("../../shaders/maxpool2d.wgsl"),
     ),

@@ -189,6 +189,30 @@ impl Conv {
         HostTensor::f32(&out_shape, y)
     }
 
+    /// A 1x1 convolution as one GEMM launch (shaders/pointwise.wgsl).
+    fn pointwise_launch(&self, g: &Geom, npos: usize) -> Launch {
+        let bias = self.bias.clone().unwrap_or_else(|| vec![0.0; g.oc]);
+        let residual = if self.residual {
+            Bind::Input { input: 1, part: 0 }
+        } else {
+            Bind::Const(Arc::new(vec![0u8; 16]))
+        };
+        let params = [
+            g.oc as u32,
+            g.ic as u32,
+            npos as u32,
+            self.relu as u32,
+            self.residual as u32,
+        ];
+        Launch::new("pointwise.wgsl", "main", &params)
+            .bind(Bind::Input { input: 0, part: 0 })
+            .bind(Bind::Const(Arc::new(self.weight.to_bytes())))
+            .bind(Bind::Const(Arc::new(bytemuck::cast_slice(&bias).to_vec())))
+            .bind(residual)
+            .bind(Bind::Output { output: 0, part: 0 })
+            .threads(g.oc.div_ceil(4) as u64 * (npos / 4) as u64)
+    }
+
     /// Weights of input channels `ics` and output channels `ocs` as `[IC, kd, kh, kw, OC4]`.
     fn pack_weights(
         &self,
@@ -212,6 +236,11 @@ impl Conv {
 
     pub fn launches(&self, x: &TensorDesc, y: &TensorDesc) -> Result<Vec<Launch>, OpError> {
         let g = self.geom(&x.shape)?;
+        let npos = g.o[0] * g.o[1] * g.o[2];
+        let pointwise = g.k == [1, 1, 1] && g.s == [1, 1, 1] && g.p == [0, 0, 0];
+        if pointwise && x.is_single() && y.is_single() && g.ic % 4 == 0 && npos % 4 == 0 {
+            return Ok(vec![self.pointwise_launch(&g, npos)]);
+        }
         let mut out = Vec::new();
         for (po, ocs) in y.parts.iter().enumerate() {
             let oc4 = ocs.len().div_ceil(4) * 4;
