@@ -9,8 +9,10 @@ class is 0); an N x N int64 confusion matrix accumulated over all frames;
 IoU_c = tp / (tp + fp + fn + 1e-15); mIoU over classes 1..N-1 (absent classes count,
 with IoU 0, as the official evaluator does); SC IoU with classes 1..N-1 as "occupied",
 precision and recall.
-Variants: V_SSC (= V_voxel + V_gauss, the model's output) at each --anchors K, and
-V_voxel alone (K-independent). Baselines: all-empty, and with --prior-data a
+Variants: V_SSC (= V_voxel + V_gauss, the model's output) at each --anchors K (the first
+K by the full forward; the others re-run the forward's top-K / MLP_GS / SH / splatting
+lines on the same stage tensors, checked to reproduce the full forward's labels on the
+first frame), and V_voxel alone (K-independent). Baselines: all-empty, and with --prior-data a
 positional prior (each voxel gets its most frequent training class).
 """
 from __future__ import annotations
@@ -30,7 +32,9 @@ import torch  # noqa: E402
 import data  # noqa: E402
 from sphere_ref import st  # noqa: E402
 from sphere_ref.config import config_from_dict  # noqa: E402
-from sphere_ref.model import SPHERE  # noqa: E402
+from sphere_ref.model import SPHERE, topk_desc, voxel_centres  # noqa: E402
+from sphere_ref.splat import splat_gaussians  # noqa: E402
+import torch.nn.functional as F  # noqa: E402
 
 CLASSES = ["empty", "car", "bicycle", "motorcycle", "truck", "other-vehicle", "person",
            "bicyclist", "motorcyclist", "road", "parking", "sidewalk", "other-ground",
@@ -61,6 +65,26 @@ def metrics(cm: np.ndarray) -> dict:
         "present_gt": {CLASSES[c]: int(cm[c].sum()) for c in range(1, n)},
         "present_any": [CLASSES[c] for c in range(1, n) if cm[c].sum() + cm[:, c].sum() > 0],
     }
+
+
+def labels_with_k(model, cfg, out):
+    """Labels of V_voxel + V_gauss with cfg.anchors anchors: sphere_ref.model.SPHERE.forward's
+    code from the top-K on, reusing the stage tensors of a forward pass `out`."""
+    X, Y, Z = cfg.feature_grid
+    C, N, K = cfg.channels, cfg.classes, cfg.anchors
+    with torch.no_grad():
+        p_anc = topk_desc(out["M_sim"].reshape(-1), K)
+        f_anc = out["F_fused"].reshape(C, -1)[:, p_anc].t().contiguous()
+        g = model.gs.fc2(F.relu(model.gs.fc1(f_anc)))
+        mean = voxel_centres(p_anc, (X, Y, Z)) + torch.tanh(g[:, 0:3])
+        scale = cfg.scale_max * torch.sigmoid(g[:, 3:6])
+        r = g[:, 6:10]
+        rot = r / torch.clamp(torch.sqrt((r * r).sum(dim=1, keepdim=True)), min=1e-12)
+        opacity = torch.sigmoid(g[:, 10])
+        f_exp = model.ssh.expand(f_anc)
+        v_gauss = splat_gaussians(mean, scale, rot, opacity, f_exp.view(K, N, cfg.sh_coeffs),
+                                  cfg.output_grid, cfg.upsample, cfg.sh_degree)
+        return torch.argmax(out["V_voxel"] + v_gauss, dim=0).numpy().reshape(-1)
 
 
 def load_model(path):
@@ -112,18 +136,23 @@ def main():
     cache = data.FrameCache(cfg, lut)
     t_all = time.time()
     base_cfg = cfg
-    for seq, fr in frames:
+    for fi, (seq, fr) in enumerate(frames):
         images, mats, pts, gt = cache.get(seq, fr)
         gt = gt.numpy().reshape(-1)
         t0 = time.time()
-        for k in ks:
-            model.cfg = base_cfg.replace(anchors=k)
-            with torch.no_grad():
-                out = model(images, mats, pts)
-            cms[f"V_SSC K={k}"] += confusion(out["labels"].numpy().reshape(-1), gt, N)
-            if k == ks[0]:
-                vv = torch.argmax(out["V_voxel"], dim=0).numpy().reshape(-1)
-                cms["V_voxel"] += confusion(vv, gt, N)
+        model.cfg = base_cfg.replace(anchors=ks[0])
+        with torch.no_grad():
+            out = model(images, mats, pts)
+        cms[f"V_SSC K={ks[0]}"] += confusion(out["labels"].numpy().reshape(-1), gt, N)
+        vv = torch.argmax(out["V_voxel"], dim=0).numpy().reshape(-1)
+        cms["V_voxel"] += confusion(vv, gt, N)
+        if fi == 0:  # labels_with_k reproduces the full forward's labels
+            assert np.array_equal(labels_with_k(model, base_cfg.replace(anchors=ks[0]), out),
+                                  out["labels"].numpy().reshape(-1))
+        for k in ks[1:]:
+            # the reference forward's anchor/Gaussian/splatting lines with another K,
+            # on the same F_fused / M_sim / V_voxel (the stages K does not change)
+            cms[f"V_SSC K={k}"] += confusion(labels_with_k(model, base_cfg.replace(anchors=k), out), gt, N)
         model.cfg = base_cfg
         cms["baseline all-empty"] += confusion(np.zeros_like(gt), gt, N)
         if prior is not None:
