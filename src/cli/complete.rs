@@ -62,6 +62,12 @@ pub struct CompleteArgs {
     /// Decode frames one after another instead of overlapping with the device.
     #[arg(long)]
     pub no_overlap: bool,
+    /// Number of anchors K (default: the config's), for ablations.
+    #[arg(long)]
+    pub anchors: Option<usize>,
+    /// Leave out the Gaussians' logits (V_voxel alone), for ablations.
+    #[arg(long)]
+    pub no_gaussians: bool,
     /// Label map: semantickitti or kitti360.
     #[arg(long, default_value = "semantickitti")]
     pub dataset: Dataset,
@@ -80,9 +86,11 @@ fn load_config(args: &CompleteArgs, weights: &Weights) -> anyhow::Result<Config>
     };
     if let Some(frames) = &args.frames {
         cfg.frames = frames.clone();
-        cfg = Config::parse(&cfg.to_json(), "--frames")?;
     }
-    Ok(cfg)
+    if let Some(k) = args.anchors {
+        cfg.anchors = k;
+    }
+    Ok(Config::parse(&cfg.to_json(), "--frames/--anchors")?)
 }
 
 /// The weights of `--weights`, or the embedded default model.
@@ -171,7 +179,11 @@ fn complete_job(
         backend.name(),
         frames.len()
     );
-    let mut engine = Engine::new(&backend, &cfg, &weights, EngineOptions::default())?;
+    let options = EngineOptions {
+        with_gaussians: !args.no_gaussians,
+        ..Default::default()
+    };
+    let mut engine = Engine::new(&backend, &cfg, &weights, options)?;
     let loader = FrameLoader::new(data, &cfg, depth);
 
     let stop = Arc::new(AtomicBool::new(false));

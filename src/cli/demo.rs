@@ -44,6 +44,8 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
         resume: false,
         all_frames: true,
         no_overlap: false,
+        anchors: None,
+        no_gaussians: false,
         dataset: Dataset::SemanticKitti,
         backend: args.backend.clone(),
     };
