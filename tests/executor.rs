@@ -273,3 +273,28 @@ fn a_graph_larger_than_the_device_is_refused_before_allocating() {
         "{err}"
     );
 }
+
+#[test]
+fn a_lost_device_is_an_error_not_a_panic() {
+    ctx(); // sets XDG_RUNTIME_DIR when missing
+    let own = std::sync::Arc::new(sphere::GpuContext::new(&Default::default()).unwrap());
+    let (graph, inputs) = selfcheck::graph().unwrap();
+    let refs: Vec<_> = inputs.iter().map(|(id, t)| (*id, t)).collect();
+    let mut exec = GpuExecutor::new(&own, graph.clone()).unwrap();
+    exec.run(&refs).unwrap();
+    own.device.destroy();
+    let _ = own.device.poll(wgpu::PollType::wait_indefinitely());
+    let err = exec.run(&refs).expect_err("a run on a destroyed device must fail")
+        .to_string();
+    println!("{err}");
+    assert!(
+        err.contains("lost") || err.contains("GPU error") || err.contains("readback"),
+        "{err}"
+    );
+    // Building on the lost device fails cleanly too.
+    let err = GpuExecutor::new(&own, graph)
+        .err()
+        .expect("must fail")
+        .to_string();
+    assert!(err.contains("lost") || err.contains("GPU error"), "{err}");
+}

@@ -269,6 +269,9 @@ fn finish(
             report.write(out)?;
         }
     }
+    if let Some(reason) = &summary.fatal {
+        anyhow::bail!("stopped after {done} frames: {reason}");
+    }
     if summary.interrupted {
         anyhow::bail!("interrupted after {done} frames; rerun with --resume to finish");
     }

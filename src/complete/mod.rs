@@ -14,8 +14,10 @@ use crate::data::export::{write_npy, write_ply, PlyGeometry};
 use crate::data::labelmap::LabelMap;
 use crate::data::voxels::write_prediction;
 use crate::data::VoxelGrid;
+use crate::gpu::GpuError;
+use crate::graph::GraphError;
 use crate::model::stages::{stage_of, STAGES};
-use crate::model::Engine;
+use crate::model::{Engine, EngineError};
 use job::{outputs, JobFrame};
 use load::FrameLoader;
 
@@ -33,6 +35,8 @@ pub struct Summary {
     pub skipped: usize,
     pub failed: Vec<(JobFrame, String)>,
     pub interrupted: bool,
+    /// Set when the run had to stop (the device was lost): the reason.
+    pub fatal: Option<String>,
     pub seconds: f64,
     /// Device seconds per stage (STAGES order), summed over the frames.
     pub stage_seconds: Vec<f64>,
@@ -138,7 +142,12 @@ pub fn run(
     let mut handle =
         |summary: &mut Summary, f: JobFrame, input: Result<crate::model::FrameInput, String>| {
             let result = input.and_then(|input| {
-                let pred = engine.run(&input).map_err(|e| e.to_string())?;
+                let pred = engine.run(&input).map_err(|e| {
+                    if let EngineError::Graph(GraphError::Gpu(GpuError::DeviceLost(_))) = &e {
+                        summary.fatal = Some(e.to_string());
+                    }
+                    e.to_string()
+                })?;
                 write_frame(opts, engine, &f, &pred.labels)
             });
             if let Some(p) = engine.profile() {
@@ -174,7 +183,7 @@ pub fn run(
                 }
             });
             for (f, input) in rx {
-                if opts.stop.load(Ordering::Relaxed) {
+                if opts.stop.load(Ordering::Relaxed) || summary.fatal.is_some() {
                     summary.interrupted = true;
                     break;
                 }
@@ -183,7 +192,7 @@ pub fn run(
         });
     } else {
         for f in todo {
-            if opts.stop.load(Ordering::Relaxed) {
+            if opts.stop.load(Ordering::Relaxed) || summary.fatal.is_some() {
                 summary.interrupted = true;
                 break;
             }

@@ -6,6 +6,7 @@
 //! when no hardware adapter exists. `WGPU_BACKEND` restricts the backends searched.
 
 use std::fmt::Write as _;
+use std::sync::{Arc, Mutex};
 
 use thiserror::Error;
 
@@ -30,6 +31,10 @@ pub enum GpuError {
     RequestDevice { adapter: String, message: String },
     #[error("GPU buffer readback failed: {0}")]
     Readback(String),
+    #[error("the GPU device was lost ({0}); rerun (with --resume for `sphere complete`)")]
+    DeviceLost(String),
+    #[error("GPU error: {0}")]
+    Device(String),
     #[error("{0}")]
     Validation(String),
 }
@@ -56,6 +61,10 @@ pub struct GpuContext {
     pub limits: wgpu::Limits,
     /// Largest activation memory a graph may plan, if capped.
     pub memory_budget: Option<u64>,
+    /// Set (with the reason) when the device is lost.
+    pub lost: Arc<Mutex<Option<String>>>,
+    /// The last error wgpu reported outside an error scope (instead of panicking).
+    pub uncaptured: Arc<Mutex<Option<String>>>,
     /// Compiled pipelines, shared by every executor on this device.
     pub pipelines: super::pipelines::PipelineCache,
 }
@@ -163,7 +172,27 @@ impl GpuContext {
                 message: e.to_string(),
             }
         })?;
+        let lost = Arc::new(Mutex::new(None));
+        {
+            let lost = lost.clone();
+            device.set_device_lost_callback(move |reason, message| {
+                if let Ok(mut l) = lost.lock() {
+                    *l = Some(format!("{reason:?}: {message}"));
+                }
+            });
+        }
+        let uncaptured = Arc::new(Mutex::new(None));
+        {
+            let slot = uncaptured.clone();
+            device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
+                if let Ok(mut s) = slot.lock() {
+                    *s = Some(e.to_string());
+                }
+            }));
+        }
         Ok(Self {
+            lost,
+            uncaptured,
             device,
             queue,
             info,
@@ -176,6 +205,30 @@ impl GpuContext {
             }),
             pipelines: Default::default(),
         })
+    }
+
+    /// Err when the device was lost.
+    pub fn check_alive(&self) -> Result<(), GpuError> {
+        match self.lost.lock().ok().and_then(|l| l.clone()) {
+            Some(reason) => Err(GpuError::DeviceLost(reason)),
+            None => Ok(()),
+        }
+    }
+
+    /// Runs `f` inside validation and out-of-memory error scopes; a captured error (or
+    /// a lost device) becomes an Err.
+    pub fn scoped<T>(&self, f: impl FnOnce() -> Result<T, GpuError>) -> Result<T, GpuError> {
+        self.check_alive()?;
+        let oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let validation = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let result = f();
+        let v = pollster::block_on(validation.pop());
+        let o = pollster::block_on(oom.pop());
+        self.check_alive()?;
+        if let Some(e) = o.or(v) {
+            return Err(GpuError::Device(e.to_string()));
+        }
+        result
     }
 
     /// Largest byte size one storage binding may have on this device.

@@ -72,8 +72,22 @@ fn op_error(graph: &Graph, node: usize, msg: impl Into<String>) -> GraphError {
 }
 
 impl GpuExecutor {
-    /// Plans, allocates and records everything a run needs.
+    /// Plans, allocates and records everything a run needs. Device errors (out of
+    /// memory, validation, a lost device) come back as errors, not panics.
     pub fn new(ctx: &Arc<GpuContext>, graph: Graph) -> Result<Self, GraphError> {
+        let mut inner = None;
+        let result = ctx.scoped(|| {
+            inner = Some(Self::build(ctx, graph));
+            Ok(())
+        });
+        match (result, inner) {
+            (Err(e), _) => Err(GraphError::Gpu(e)),
+            (Ok(()), Some(r)) => r,
+            (Ok(()), None) => unreachable!("build ran"),
+        }
+    }
+
+    fn build(ctx: &Arc<GpuContext>, graph: Graph) -> Result<Self, GraphError> {
         let order = graph.topo_order()?;
         let device = &ctx.device;
         let max_binding = ctx.max_binding();
@@ -359,6 +373,20 @@ impl GpuExecutor {
         inputs: &[(ValueId, &HostTensor)],
     ) -> Result<Vec<HostTensor>, GraphError> {
         let inputs = self.graph.check_inputs(inputs)?;
+        let ctx = self.ctx.clone();
+        let mut out = None;
+        ctx.scoped(|| {
+            out = Some(self.run_scoped(&inputs));
+            Ok(())
+        })
+        .map_err(GraphError::Gpu)?;
+        out.expect("run ran")
+    }
+
+    fn run_scoped(
+        &mut self,
+        inputs: &[(ValueId, &HostTensor)],
+    ) -> Result<Vec<HostTensor>, GraphError> {
         let queue = &self.ctx.queue;
         if let Some(bits) = self.poison {
             for slot in &self.slots {
@@ -366,14 +394,15 @@ impl GpuExecutor {
                 queue.write_buffer(slot, 0, bytemuck::cast_slice(&words));
             }
         }
-        for (id, t) in &inputs {
+        for (id, t) in inputs {
+            let id = *id;
             let d = &self.descs[id.0];
             let bytes = t.to_bytes();
             let row = d.row_len() * d.dtype.size();
             for (p, rows) in d.parts.iter().enumerate() {
                 let mut chunk = bytes[rows.start * row..rows.end * row].to_vec();
                 chunk.resize(part_bytes(d, p) as usize, 0);
-                queue.write_buffer(self.buffer(*id, p), 0, &chunk);
+                queue.write_buffer(self.buffer(id, p), 0, &chunk);
             }
         }
 
