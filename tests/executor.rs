@@ -284,7 +284,9 @@ fn a_lost_device_is_an_error_not_a_panic() {
     exec.run(&refs).unwrap();
     own.device.destroy();
     let _ = own.device.poll(wgpu::PollType::wait_indefinitely());
-    let err = exec.run(&refs).expect_err("a run on a destroyed device must fail")
+    let err = exec
+        .run(&refs)
+        .expect_err("a run on a destroyed device must fail")
         .to_string();
     println!("{err}");
     assert!(
