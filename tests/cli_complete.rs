@@ -397,3 +397,56 @@ fn sequence_names_cannot_escape_the_output_directory() {
     }
     assert!(!tmp.path().join("x").exists());
 }
+
+#[test]
+fn depth_png_back_projects_to_the_lidar_points() {
+    use sphere::complete::load::depth_to_points;
+    use sphere::data::calib::Calib;
+    use sphere::data::image::DepthImage;
+    // Project known LiDAR points into a cam2 depth map, back-project, compare.
+    let calib = Calib::read(&fixtures().join("sequence/calib.txt")).unwrap();
+    let tr = calib.tr().unwrap();
+    let p = calib.p[2];
+    let (w, h) = (215usize, 65usize);
+    let mut metres = vec![0.0f32; w * h];
+    let mut truth = Vec::new();
+    for (x, y, z) in [(10.0f64, 1.0, -1.0), (20.0, -3.0, 0.5), (6.0, 0.5, -1.5)] {
+        let c0: Vec<f64> = (0..3)
+            .map(|r| tr[r][0] * x + tr[r][1] * y + tr[r][2] * z + tr[r][3])
+            .collect();
+        let q: Vec<f64> = (0..3)
+            .map(|r| p[r][0] * c0[0] + p[r][1] * c0[1] + p[r][2] * c0[2] + p[r][3])
+            .collect();
+        let (u, v) = (q[0] / q[2], q[1] / q[2]);
+        let (ui, vi) = (u.round() as usize, v.round() as usize);
+        assert!(ui < w && vi < h, "({x},{y},{z}) projects outside: {u} {v}");
+        // Depth is cam2's z = q.z; put it at the pixel the point falls in.
+        metres[vi * w + ui] = q[2] as f32;
+        truth.push(((x, y, z), (u - ui as f64, v - vi as f64)));
+    }
+    let pts = depth_to_points(
+        &DepthImage {
+            width: w as u32,
+            height: h as u32,
+            metres,
+        },
+        &calib,
+        &tr,
+    );
+    assert_eq!(pts.len(), 3);
+    for ((x, y, z), _) in truth {
+        let best = pts
+            .iter()
+            .map(|q| {
+                ((q[0] as f64 - x).powi(2) + (q[1] as f64 - y).powi(2) + (q[2] as f64 - z).powi(2))
+                    .sqrt()
+            })
+            .fold(f64::INFINITY, f64::min);
+        // Rounding to the pixel centre moves a point by up to ~0.7 pixel at its depth.
+        let tol = 0.75 * x / p[0][0];
+        assert!(
+            best < tol,
+            "({x}, {y}, {z}) back-projects {best} m away (tolerance {tol})"
+        );
+    }
+}

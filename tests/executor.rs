@@ -300,3 +300,35 @@ fn a_lost_device_is_an_error_not_a_panic() {
         .to_string();
     assert!(err.contains("lost") || err.contains("GPU error"), "{err}");
 }
+
+#[test]
+fn upload_and_download_every_dtype() {
+    use half::f16;
+    let n = 17 * 13 * 5;
+    let tensors = [
+        HostTensor::f32(&[17, 13, 5], random_values(n, 50)),
+        HostTensor::f16(
+            &[n],
+            random_values(n, 51)
+                .into_iter()
+                .map(f16::from_f32)
+                .collect(),
+        ),
+        HostTensor::u32(
+            &[n],
+            (0..n as u32)
+                .map(|v| v.wrapping_mul(2_654_435_761))
+                .collect(),
+        ),
+        HostTensor::i32(&[5, 13, 17], (0..n as i32).map(|v| v * -7919).collect()),
+    ];
+    for t in tensors {
+        // A graph whose output is its input: written to the device and read back.
+        let mut g = Graph::new();
+        let x = g.input("x", &t.shape, t.dtype());
+        g.output(x);
+        let mut exec = GpuExecutor::new(ctx(), g).unwrap();
+        let back = exec.run(&[(x, &t)]).unwrap().remove(0);
+        assert_eq!(back, t, "{:?} round trip", t.dtype());
+    }
+}
