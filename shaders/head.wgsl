@@ -4,6 +4,7 @@
 // F_fused for every channel, LayerNorm, linear -> V_voxel; the tile's Gaussians ->
 // V_gauss; label = first maximum of V_voxel + V_gauss.
 #include "common.wgsl"
+#include "trilinear.wgsl"
 
 struct Params {
     c: u32, x: u32, y: u32, z: u32,
@@ -98,14 +99,6 @@ fn sh(d: vec3<f32>, degree: u32, out: ptr<function, array<f32, 16>>) {
     }
 }
 
-struct Axis { i0: u32, i1: u32, l: f32 }
-
-fn axis(d: u32, n: u32) -> Axis {
-    let s = max((f32(d) + 0.5) / f32(params.u) - 0.5, 0.0);
-    let i0 = min(u32(floor(s)), n - 1u);
-    return Axis(i0, min(i0 + 1u, n - 1u), s - f32(i0));
-}
-
 fn at(c: u32, i: u32, j: u32, k: u32) -> f32 {
     return feats[((c * params.x + i) * params.y + j) * params.z + k];
 }
@@ -124,9 +117,9 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     let d = idx % zo;
 
     // Upsampled features of this voxel only, then LayerNorm.
-    let ax = axis(a, params.x);
-    let ay = axis(b, params.y);
-    let az = axis(d, params.z);
+    let ax = trilinear_axis(a, params.x, params.u);
+    let ay = trilinear_axis(b, params.y, params.u);
+    let az = trilinear_axis(d, params.z, params.u);
     var h: array<f32, MAX_C>;
     var sum = 0.0;
     for (var c = 0u; c < CH; c++) {

@@ -7,6 +7,10 @@ use std::collections::HashSet;
 /// Every shader file, by name. A test checks this list against the directory.
 pub const SOURCES: &[(&str, &str)] = &[
     ("common.wgsl", include_str!("../../shaders/common.wgsl")),
+    (
+        "trilinear.wgsl",
+        include_str!("../../shaders/trilinear.wgsl"),
+    ),
     ("unary.wgsl", include_str!("../../shaders/unary.wgsl")),
     ("binary.wgsl", include_str!("../../shaders/binary.wgsl")),
     ("affine.wgsl", include_str!("../../shaders/affine.wgsl")),
