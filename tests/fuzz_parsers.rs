@@ -1,15 +1,19 @@
-//! A bounded mutation fuzzer over every input parser: calib.txt, poses.txt, voxel and
-//! label files, point files, colour and depth PNGs, config JSON, safetensors weights,
-//! npy and ply. Seeds are the real sample files of ../shared/data and the fixtures;
-//! each mutant must give Ok or an Err — never a panic.
+//! Property-based fuzzing (proptest) of every input parser: calib.txt, poses.txt, voxel
+//! and label files, point files, colour and depth PNGs, config JSON, safetensors
+//! weights, npy and ply. Seeds are the real sample files of ../shared/data and the
+//! fixtures; mutants are short lists of edits (truncate, flip, insert hostile values,
+//! duplicate, delete). Each must give Ok or an Err naming the file — never a panic —
+//! and memory stays bounded. The runs are deterministic (fixed proptest RNG).
 //!
-//! Each target runs for SPHERE_FUZZ_SECONDS (default 3 s, so about 40 s in all in CI);
-//! set it higher for longer runs, e.g. `SPHERE_FUZZ_SECONDS=600 cargo test --release
-//! --test fuzz_parsers -- --nocapture`.
+//! SPHERE_FUZZ_CASES mutants a target (default 2000, about 25 s in all); more for longer
+//! runs, e.g. `SPHERE_FUZZ_CASES=100000 cargo test --release --test fuzz_parsers --
+//! --nocapture`.
 
-use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::{Path, PathBuf};
-use std::time::{Duration, Instant};
+use std::time::Instant;
+
+use proptest::prelude::*;
+use proptest::test_runner::{Config as ProptestConfig, RngAlgorithm, TestRng, TestRunner};
 
 use sphere::data::VoxelGrid;
 
@@ -25,20 +29,7 @@ fn fixture(rel: &str) -> PathBuf {
         .join(rel)
 }
 
-/// xorshift64*: deterministic, seeded per target.
-struct Rng(u64);
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        self.0.wrapping_mul(0x2545_F491_4F6C_DD1D)
-    }
-    fn below(&mut self, n: usize) -> usize {
-        (self.next() % n.max(1) as u64) as usize
-    }
-}
-
+/// Inserted or written over the input by mutations: values parsers trip on.
 const INTERESTING: &[&[u8]] = &[
     b"nan",
     b"inf",
@@ -59,91 +50,132 @@ const INTERESTING: &[&[u8]] = &[
     &[0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0x7f],
 ];
 
-fn mutate(rng: &mut Rng, seed: &[u8]) -> Vec<u8> {
+/// One edit of a seed file; positions are taken modulo the current length.
+#[derive(Clone, Debug)]
+enum Mutation {
+    Truncate(u32),
+    FlipBit(u32, u8),
+    Insert(u32, u8),
+    Overwrite(u32, u8),
+    Duplicate(u32, u32, u32),
+    Byte(u32, u8),
+    Delete(u32, u8),
+}
+
+fn mutation() -> impl Strategy<Value = Mutation> {
+    prop_oneof![
+        any::<u32>().prop_map(Mutation::Truncate),
+        (any::<u32>(), any::<u8>()).prop_map(|(p, b)| Mutation::FlipBit(p, b)),
+        (any::<u32>(), any::<u8>()).prop_map(|(p, i)| Mutation::Insert(p, i)),
+        (any::<u32>(), any::<u8>()).prop_map(|(p, i)| Mutation::Overwrite(p, i)),
+        (any::<u32>(), any::<u32>(), any::<u32>())
+            .prop_map(|(a, b, c)| Mutation::Duplicate(a, b, c)),
+        (any::<u32>(), any::<u8>()).prop_map(|(p, b)| Mutation::Byte(p, b)),
+        (any::<u32>(), any::<u8>()).prop_map(|(p, n)| Mutation::Delete(p, n)),
+    ]
+}
+
+fn apply(seed: &[u8], mutations: &[Mutation]) -> Vec<u8> {
     let mut v = seed.to_vec();
-    for _ in 0..1 + rng.below(4) {
-        let len = v.len().max(1);
-        match rng.below(7) {
-            0 => v.truncate(rng.below(len)),
-            1 => {
-                for _ in 0..1 + rng.below(8) {
-                    if !v.is_empty() {
-                        let i = rng.below(v.len());
-                        v[i] ^= 1 << rng.below(8);
-                    }
+    for m in mutations {
+        let at = |p: u32, len: usize| p as usize % (len + 1);
+        match *m {
+            Mutation::Truncate(p) => v.truncate(at(p, v.len())),
+            Mutation::FlipBit(p, b) => {
+                if !v.is_empty() {
+                    let i = p as usize % v.len();
+                    v[i] ^= 1 << (b % 8);
                 }
             }
-            2 => {
-                let i = rng.below(len);
-                let s = INTERESTING[rng.below(INTERESTING.len())];
-                v.splice(i.min(v.len())..i.min(v.len()), s.iter().copied());
+            Mutation::Insert(p, i) => {
+                let s = INTERESTING[i as usize % INTERESTING.len()];
+                let i = at(p, v.len());
+                v.splice(i..i, s.iter().copied());
             }
-            3 => {
-                let i = rng.below(len);
-                let s = INTERESTING[rng.below(INTERESTING.len())];
+            Mutation::Overwrite(p, i) => {
+                let s = INTERESTING[i as usize % INTERESTING.len()];
+                let i = at(p, v.len());
                 let end = (i + s.len()).min(v.len());
-                v.splice(i.min(v.len())..end, s.iter().copied());
+                v.splice(i..end, s.iter().copied());
             }
-            4 => {
-                let (a, b) = (rng.below(len), rng.below(len));
-                let (a, b) = (a.min(b).min(v.len()), a.max(b).min(v.len()));
-                let chunk = v[a..b].to_vec();
-                let at = rng.below(v.len() + 1);
-                v.splice(at..at, chunk);
+            Mutation::Duplicate(a, b, c) => {
+                let (a, b) = (at(a, v.len()), at(b, v.len()));
+                let chunk = v[a.min(b)..a.max(b)].to_vec();
+                let c = at(c, v.len());
+                v.splice(c..c, chunk);
             }
-            5 => {
-                let i = rng.below(len).min(v.len());
-                v.insert(i, rng.next() as u8);
+            Mutation::Byte(p, b) => {
+                let i = at(p, v.len());
+                v.insert(i, b);
             }
-            _ => {
-                let i = rng.below(len).min(v.len());
-                let n = rng.below(16).min(v.len() - i);
-                v.drain(i..i + n);
+            Mutation::Delete(p, n) => {
+                let i = at(p, v.len());
+                let end = (i + (n % 16) as usize).min(v.len());
+                v.drain(i..end);
             }
         }
     }
     v
 }
 
-/// Fuzzes `parse(path)` with mutants of `seeds`, written to `file` in a temp dir.
+/// Peak resident set of this process (VmHWM), bytes.
+fn peak_rss() -> u64 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("VmHWM:"))
+                .and_then(|l| l.split_whitespace().nth(1)?.parse::<u64>().ok())
+        })
+        .map_or(0, |kb| kb * 1024)
+}
+
+/// Fuzzes `parse(path)` with proptest-generated mutants of `seeds`, written to `file`
+/// in a temp dir: a panic fails (and shrinks to a minimal list of edits), an error must
+/// name the file, and no mutant may make the process's peak memory balloon.
 fn fuzz(name: &str, file: &str, seeds: &[Vec<u8>], parse: impl Fn(&Path) -> Result<(), String>) {
-    let seconds: f64 = std::env::var("SPHERE_FUZZ_SECONDS")
+    let cases: u32 = std::env::var("SPHERE_FUZZ_CASES")
         .ok()
         .and_then(|s| s.parse().ok())
-        .unwrap_or(3.0);
+        .unwrap_or(2000);
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join(file);
-    let mut rng = Rng(0x9E37_79B9_7F4A_7C15 ^ name.len() as u64 ^ (file.len() as u64) << 32);
-    let t0 = Instant::now();
-    let (mut runs, mut errors) = (0u64, 0u64);
-    // The seeds themselves parse.
     for s in seeds {
         std::fs::write(&path, s).unwrap();
         parse(&path).unwrap_or_else(|e| panic!("{name}: seed does not parse: {e}"));
     }
-    while t0.elapsed() < Duration::from_secs_f64(seconds) {
-        let pick = rng.below(seeds.len());
-        let input = mutate(&mut rng, &seeds[pick]);
-        std::fs::write(&path, &input).unwrap();
-        match catch_unwind(AssertUnwindSafe(|| parse(&path))) {
-            Ok(Ok(())) => {}
-            Ok(Err(e)) => {
-                errors += 1;
-                assert!(
-                    e.contains(file),
-                    "{name}: error does not name the file: {e}"
-                );
-            }
-            Err(_) => {
-                let keep = std::env::temp_dir().join(format!("sphere-fuzz-crash-{name}"));
-                std::fs::write(&keep, &input).unwrap();
-                panic!("{name}: parser panicked; input kept at {}", keep.display());
-            }
+    let config = ProptestConfig {
+        cases,
+        failure_persistence: None,
+        ..ProptestConfig::default()
+    };
+    let mut runner =
+        TestRunner::new_with_rng(config, TestRng::deterministic_rng(RngAlgorithm::ChaCha));
+    let errors = std::cell::Cell::new(0u32);
+    let t0 = Instant::now();
+    let strategy = (0..seeds.len(), prop::collection::vec(mutation(), 1..6));
+    let result = runner.run(&strategy, |(i, mutations)| {
+        std::fs::write(&path, apply(&seeds[i], &mutations)).unwrap();
+        if let Err(e) = parse(&path) {
+            errors.set(errors.get() + 1);
+            prop_assert!(e.contains(file), "error does not name the file: {}", e);
         }
-        runs += 1;
+        Ok(())
+    });
+    if let Err(e) = result {
+        panic!("{name}: {e}");
     }
-    println!("{name}: {runs} mutants in {seconds} s, {errors} rejected with an error, no panic");
-    assert!(runs > 10, "{name}: too few runs");
+    let peak = peak_rss();
+    println!(
+        "{name}: {cases} mutants in {:.1} s, {} rejected with an error, no panic; peak RSS {:.0} MiB",
+        t0.elapsed().as_secs_f64(),
+        errors.get(),
+        peak as f64 / 1048576.0
+    );
+    assert!(
+        peak < 2 << 30,
+        "{name}: peak resident set {peak} bytes: an allocation is not bounded by the input"
+    );
 }
 
 fn read(p: PathBuf) -> Vec<u8> {
