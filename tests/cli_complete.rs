@@ -85,6 +85,31 @@ fn complete(data: &Path, out: &Path, extra: &[&str]) -> Output {
     sphere(&args).output().unwrap()
 }
 
+/// Starts `sphere complete` into `out`; returns once its first prediction exists.
+fn spawn_until_first_prediction(data: &Path, out: &Path) -> std::process::Child {
+    let weights = weights_path();
+    let child = sphere(&[
+        "complete",
+        "--data",
+        data.to_str().unwrap(),
+        "--sequences",
+        "00",
+        "--out",
+        out.to_str().unwrap(),
+        "--weights",
+        weights.to_str().unwrap(),
+        "--all-frames",
+    ])
+    .spawn()
+    .unwrap();
+    let first = Sequence::new(out, "00").prediction(0);
+    let t0 = Instant::now();
+    while !first.exists() && t0.elapsed() < Duration::from_secs(120) {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    child
+}
+
 fn text(o: &Output) -> String {
     String::from_utf8_lossy(&o.stdout).to_string() + &String::from_utf8_lossy(&o.stderr)
 }
@@ -230,26 +255,7 @@ fn resume_after_a_kill_gives_identical_bytes() {
     make_dataset(&data);
     assert!(complete(&data, &full, &[]).status.success());
 
-    let weights = weights_path();
-    let mut child = sphere(&[
-        "complete",
-        "--data",
-        data.to_str().unwrap(),
-        "--sequences",
-        "00",
-        "--out",
-        killed.to_str().unwrap(),
-        "--weights",
-        weights.to_str().unwrap(),
-        "--all-frames",
-    ])
-    .spawn()
-    .unwrap();
-    let first = Sequence::new(&killed, "00").prediction(0);
-    let t0 = Instant::now();
-    while !first.exists() && t0.elapsed() < Duration::from_secs(120) {
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    let mut child = spawn_until_first_prediction(&data, &killed);
     child.kill().unwrap();
     child.wait().unwrap();
     let partial = predictions(&killed).len();
@@ -329,26 +335,7 @@ fn ctrl_c_stops_cleanly_without_partial_files() {
     let tmp = tempfile::tempdir().unwrap();
     let (data, out) = (tmp.path().join("data"), tmp.path().join("out"));
     make_dataset(&data);
-    let weights = weights_path();
-    let mut child = sphere(&[
-        "complete",
-        "--data",
-        data.to_str().unwrap(),
-        "--sequences",
-        "00",
-        "--out",
-        out.to_str().unwrap(),
-        "--weights",
-        weights.to_str().unwrap(),
-        "--all-frames",
-    ])
-    .spawn()
-    .unwrap();
-    let first = Sequence::new(&out, "00").prediction(0);
-    let t0 = Instant::now();
-    while !first.exists() && t0.elapsed() < Duration::from_secs(120) {
-        std::thread::sleep(Duration::from_millis(10));
-    }
+    let mut child = spawn_until_first_prediction(&data, &out);
     Command::new("kill")
         .args(["-INT", &child.id().to_string()])
         .status()
