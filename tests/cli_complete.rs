@@ -67,7 +67,8 @@ fn sphere(args: &[&str]) -> Command {
     c
 }
 
-fn complete(data: &Path, out: &Path, extra: &[&str]) -> Output {
+/// `sphere complete` of sequence 00 of `data` into `out` with the fixture weights.
+fn complete_command(data: &Path, out: &Path, extra: &[&str]) -> Command {
     let weights = weights_path();
     let mut args = vec![
         "complete",
@@ -82,26 +83,16 @@ fn complete(data: &Path, out: &Path, extra: &[&str]) -> Output {
         "--all-frames",
     ];
     args.extend_from_slice(extra);
-    sphere(&args).output().unwrap()
+    sphere(&args)
+}
+
+fn complete(data: &Path, out: &Path, extra: &[&str]) -> Output {
+    complete_command(data, out, extra).output().unwrap()
 }
 
 /// Starts `sphere complete` into `out`; returns once its first prediction exists.
 fn spawn_until_first_prediction(data: &Path, out: &Path) -> std::process::Child {
-    let weights = weights_path();
-    let child = sphere(&[
-        "complete",
-        "--data",
-        data.to_str().unwrap(),
-        "--sequences",
-        "00",
-        "--out",
-        out.to_str().unwrap(),
-        "--weights",
-        weights.to_str().unwrap(),
-        "--all-frames",
-    ])
-    .spawn()
-    .unwrap();
+    let child = complete_command(data, out, &[]).spawn().unwrap();
     let first = Sequence::new(out, "00").prediction(0);
     let t0 = Instant::now();
     while !first.exists() && t0.elapsed() < Duration::from_secs(120) {

@@ -37,13 +37,8 @@ pub fn small_binding_ctx(bytes: u64) -> Arc<GpuContext> {
     )
 }
 
-/// Runs `op` on `inputs` on the GPU (poisoned outputs) and the CPU; returns
-/// (gpu, cpu) outputs.
-pub fn run_both_on(
-    ctx: &Arc<GpuContext>,
-    op: Op,
-    inputs: &[HostTensor],
-) -> (HostTensor, HostTensor) {
+/// A graph of the single node `op` on inputs shaped like `inputs`.
+fn one_node_graph(op: Op, inputs: &[HostTensor]) -> (Graph, Vec<sphere::ValueId>) {
     let mut g = Graph::new();
     let ids: Vec<_> = inputs
         .iter()
@@ -52,6 +47,17 @@ pub fn run_both_on(
         .collect();
     let y = g.add("op", op, &ids).expect("valid op");
     g.output(y);
+    (g, ids)
+}
+
+/// Runs `op` on `inputs` on the GPU (poisoned outputs) and the CPU; returns
+/// (gpu, cpu) outputs.
+pub fn run_both_on(
+    ctx: &Arc<GpuContext>,
+    op: Op,
+    inputs: &[HostTensor],
+) -> (HostTensor, HostTensor) {
+    let (g, ids) = one_node_graph(op, inputs);
     let refs: Vec<_> = ids.iter().copied().zip(inputs.iter()).collect();
     let mut gpu = GpuExecutor::new(ctx, g.clone()).expect("gpu executor");
     gpu.set_poison(Some(POISON));
@@ -81,14 +87,7 @@ pub fn check(label: &str, op: Op, inputs: &[HostTensor]) -> f32 {
 
 /// Dispatches one run of a one-node graph of `op` records on `ctx`.
 pub fn dispatches(ctx: &Arc<GpuContext>, op: Op, inputs: &[HostTensor]) -> usize {
-    let mut g = Graph::new();
-    let ids: Vec<_> = inputs
-        .iter()
-        .enumerate()
-        .map(|(i, t)| g.input(&format!("in{i}"), &t.shape, t.dtype()))
-        .collect();
-    let y = g.add("op", op, &ids).expect("valid op");
-    g.output(y);
+    let (g, _) = one_node_graph(op, inputs);
     GpuExecutor::new(ctx, g)
         .expect("gpu executor")
         .dispatch_count()
