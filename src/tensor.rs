@@ -97,12 +97,7 @@ impl HostTensor {
     }
 
     pub fn dtype(&self) -> DType {
-        match self.data {
-            TensorData::F32(_) => DType::F32,
-            TensorData::F16(_) => DType::F16,
-            TensorData::U32(_) => DType::U32,
-            TensorData::I32(_) => DType::I32,
-        }
+        dtype_of(&self.data)
     }
 
     pub fn len(&self) -> usize {

@@ -170,7 +170,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
 
 fn bench_model(args: &ModelBenchArgs) -> anyhow::Result<()> {
     use sphere::model::random::random_weights;
-    use sphere::model::stages::{stage_of, STAGES};
+    use sphere::model::stages::{stage_index, STAGES};
     use sphere::model::synthetic::synthetic_frame;
     use sphere::model::{Config, Engine, EngineOptions, Weights};
 
@@ -200,19 +200,10 @@ fn bench_model(args: &ModelBenchArgs) -> anyhow::Result<()> {
         totals.push(t0.elapsed().as_secs_f64());
         if let Some(p) = engine.profile() {
             let mut s = vec![0.0; STAGES.len()];
-            for n in &p.nodes {
-                let i = STAGES
-                    .iter()
-                    .position(|x| *x == stage_of(&n.name))
-                    .unwrap_or(STAGES.len() - 1);
-                s[i] += n.seconds;
-            }
             flops = vec![0u64; STAGES.len()];
             for n in &p.nodes {
-                let i = STAGES
-                    .iter()
-                    .position(|x| *x == stage_of(&n.name))
-                    .unwrap_or(STAGES.len() - 1);
+                let i = stage_index(&n.name);
+                s[i] += n.seconds;
                 flops[i] += n.flops;
             }
             for (acc, v) in per_stage.iter_mut().zip(s) {

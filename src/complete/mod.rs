@@ -16,7 +16,7 @@ use crate::data::voxels::write_prediction;
 use crate::data::VoxelGrid;
 use crate::gpu::GpuError;
 use crate::graph::GraphError;
-use crate::model::stages::{stage_of, STAGES};
+use crate::model::stages::{stage_index, STAGES};
 use crate::model::{Engine, EngineError};
 use job::{outputs, JobFrame};
 use load::FrameLoader;
@@ -152,11 +152,7 @@ pub fn run(
             });
             if let Some(p) = engine.profile() {
                 for n in &p.nodes {
-                    let i = STAGES
-                        .iter()
-                        .position(|s| *s == stage_of(&n.name))
-                        .unwrap_or(STAGES.len() - 1);
-                    summary.stage_seconds[i] += n.seconds;
+                    summary.stage_seconds[stage_index(&n.name)] += n.seconds;
                 }
             }
             match result {

@@ -11,6 +11,15 @@ pub const STAGES: [&str; 7] = [
     "SH expansion + splatting + head",
 ];
 
+/// Position of a node's stage in [`STAGES`].
+pub fn stage_index(node: &str) -> usize {
+    let stage = stage_of(node);
+    STAGES
+        .iter()
+        .position(|s| *s == stage)
+        .unwrap_or(STAGES.len() - 1)
+}
+
 pub fn stage_of(node: &str) -> &'static str {
     let first = node.split('.').next().unwrap_or(node);
     match first {

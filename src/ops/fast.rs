@@ -10,10 +10,31 @@ const CHUNK_VALUES: usize = 4 << 20;
 
 /// `C[m, n] (row stride ldc) = A[m, k] B[k, n]` (row-major, contiguous A and B).
 fn sgemm(m: usize, k: usize, n: usize, a: &[f32], b: &[f32], c: &mut [f32], ldc: usize) {
+    sgemm_strided(m, k, n, a, b, (n, 1), c, ldc);
+}
+
+/// Like [`sgemm`] with B's (row, column) strides given, e.g. `(1, k)` to read a
+/// row-major `[n, k]` matrix as its transpose.
+#[allow(clippy::too_many_arguments)]
+fn sgemm_strided(
+    m: usize,
+    k: usize,
+    n: usize,
+    a: &[f32],
+    b: &[f32],
+    (rsb, csb): (usize, usize),
+    c: &mut [f32],
+    ldc: usize,
+) {
     if m == 0 || n == 0 {
         return;
     }
-    assert!(a.len() >= m * k && b.len() >= k * n && c.len() >= (m - 1) * ldc + n);
+    let b_extent = if k == 0 {
+        0
+    } else {
+        (k - 1) * rsb + (n - 1) * csb + 1
+    };
+    assert!(a.len() >= m * k && b.len() >= b_extent && c.len() >= (m - 1) * ldc + n);
     // SAFETY: the slices hold at least the elements the strides address (asserted).
     unsafe {
         matrixmultiply::sgemm(
@@ -25,8 +46,8 @@ fn sgemm(m: usize, k: usize, n: usize, a: &[f32], b: &[f32], c: &mut [f32], ldc:
             k as isize,
             1,
             b.as_ptr(),
-            n as isize,
-            1,
+            rsb as isize,
+            csb as isize,
             0.0,
             c.as_mut_ptr(),
             ldc as isize,
@@ -40,6 +61,19 @@ pub fn matmul(a: &HostTensor, b: &HostTensor, bias: Option<&[f32]>, relu: bool) 
     let (m, k, n) = (a.shape[0], a.shape[1], b.shape[1]);
     let mut c = vec![0.0f32; m * n];
     sgemm(m, k, n, a.as_f32(), b.as_f32(), &mut c, n);
+    epilogue(m, n, c, bias, relu)
+}
+
+/// `x W^T (+ bias) (ReLU)` for `x [M, I]` and W in PyTorch layout `[O, I]`, read in
+/// place through strides (no transposed copy per run).
+pub fn linear(x: &HostTensor, w: &HostTensor, bias: Option<&[f32]>, relu: bool) -> HostTensor {
+    let (m, k, n) = (x.shape[0], x.shape[1], w.shape[0]);
+    let mut c = vec![0.0f32; m * n];
+    sgemm_strided(m, k, n, x.as_f32(), w.as_f32(), (1, k), &mut c, n);
+    epilogue(m, n, c, bias, relu)
+}
+
+fn epilogue(m: usize, n: usize, mut c: Vec<f32>, bias: Option<&[f32]>, relu: bool) -> HostTensor {
     for row in c.chunks_exact_mut(n.max(1)) {
         if let Some(bias) = bias {
             row.iter_mut().zip(bias).for_each(|(v, b)| *v += b);

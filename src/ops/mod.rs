@@ -306,12 +306,7 @@ impl Op {
         match self {
             Op::Conv(c) => vec![fast::conv(c, ins[0], ins.get(1).copied())],
             Op::MatMul => vec![fast::matmul(ins[0], ins[1], None, false)],
-            Op::Linear(l) => vec![fast::matmul(
-                ins[0],
-                &l.weight_t(),
-                l.bias.as_deref(),
-                l.relu,
-            )],
+            Op::Linear(l) => vec![fast::linear(ins[0], &l.weight, l.bias.as_deref(), l.relu)],
             _ => self.cpu(ins),
         }
     }
