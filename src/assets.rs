@@ -36,6 +36,30 @@ pub const DEMO_FILES: &[(&str, &[u8])] = &[
         include_bytes!("../assets/demo/sequences/00/image_2/000002.png"),
     ),
     (
+        "sequences/00/image_3/000000.png",
+        include_bytes!("../assets/demo/sequences/00/image_3/000000.png"),
+    ),
+    (
+        "sequences/00/image_3/000001.png",
+        include_bytes!("../assets/demo/sequences/00/image_3/000001.png"),
+    ),
+    (
+        "sequences/00/image_3/000002.png",
+        include_bytes!("../assets/demo/sequences/00/image_3/000002.png"),
+    ),
+    (
+        "sequences/00/depth/000000.png",
+        include_bytes!("../assets/demo/sequences/00/depth/000000.png"),
+    ),
+    (
+        "sequences/00/depth/000001.png",
+        include_bytes!("../assets/demo/sequences/00/depth/000001.png"),
+    ),
+    (
+        "sequences/00/depth/000002.png",
+        include_bytes!("../assets/demo/sequences/00/depth/000002.png"),
+    ),
+    (
         "sequences/00/velodyne/000000.bin",
         include_bytes!("../assets/demo/sequences/00/velodyne/000000.bin"),
     ),

@@ -20,6 +20,7 @@ pub enum BackendChoice {
 }
 
 /// An opened backend.
+#[derive(Clone)]
 pub enum Backend {
     Gpu(Arc<GpuContext>),
     Cpu,

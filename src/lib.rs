@@ -21,4 +21,5 @@ pub mod backend;
 pub mod complete;
 pub mod model;
 pub mod selfcheck;
+pub mod stereo;
 pub mod viewer;

@@ -28,6 +28,8 @@ enum Command {
     Bench(cli::bench::BenchArgs),
     /// Score predictions against ground truth with the official metrics.
     Eval(cli::eval::EvalArgs),
+    /// Depth from image_2 / image_3 by semi-global matching: depth PNGs, points, D1.
+    Stereo(cli::stereo::StereoArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -39,5 +41,6 @@ fn main() -> anyhow::Result<()> {
         Command::Bench(args) => cli::bench::run(args),
         Command::Export(args) => cli::export::run(args),
         Command::Eval(args) => cli::eval::run(args),
+        Command::Stereo(args) => cli::stereo::run(args),
     }
 }

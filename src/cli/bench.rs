@@ -32,6 +32,25 @@ pub enum BenchWhat {
     },
     /// The whole network on a synthetic frame: time per stage, total, memory.
     Model(ModelBenchArgs),
+    /// Semi-global matching of the embedded demo pair, cropped: time per stage, total.
+    Stereo(StereoBenchArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct StereoBenchArgs {
+    #[command(flatten)]
+    pub backend: BackendArgs,
+    /// Crop width (top-left of the 1241x376 demo pair; KITTI's common size by default).
+    #[arg(long, default_value_t = 1226)]
+    pub width: u32,
+    /// Crop height.
+    #[arg(long, default_value_t = 370)]
+    pub height: u32,
+    /// Timed runs after one warm-up (the median is reported).
+    #[arg(long, default_value_t = 5)]
+    pub runs: usize,
+    #[command(flatten)]
+    pub sgm: super::stereo::SgmArgs,
 }
 
 #[derive(Args, Debug)]
@@ -108,6 +127,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
             no_cpu,
         } => (backend, runs, no_cpu),
         BenchWhat::Model(m) => return bench_model(m),
+        BenchWhat::Stereo(a) => return bench_stereo(a),
     };
     let backend = backend.open()?;
     println!("backend: {}", backend.name());
@@ -273,6 +293,100 @@ fn bench_model(args: &ModelBenchArgs) -> anyhow::Result<()> {
             mib(naive),
             mib(weights),
             mib(planned + weights)
+        );
+    }
+    Ok(())
+}
+
+fn bench_stereo(args: &StereoBenchArgs) -> anyhow::Result<()> {
+    use sphere::data::image::{decode_rgb, RgbImage};
+    use sphere::stereo::StereoMatcher;
+
+    let demo = |rel: &str| -> anyhow::Result<RgbImage> {
+        let (_, bytes) = sphere::assets::DEMO_FILES
+            .iter()
+            .find(|(p, _)| *p == rel)
+            .ok_or_else(|| anyhow::anyhow!("no embedded {rel}"))?;
+        Ok(decode_rgb(bytes, std::path::Path::new(rel))?)
+    };
+    let crop = |img: RgbImage| -> anyhow::Result<RgbImage> {
+        let (w, h) = (args.width, args.height);
+        anyhow::ensure!(
+            w <= img.width && h <= img.height && w > 0 && h > 0,
+            "crop {w}x{h} does not fit the {}x{} demo pair",
+            img.width,
+            img.height
+        );
+        let mut data = Vec::with_capacity((w * h * 3) as usize);
+        for y in 0..h as usize {
+            let row = y * img.width as usize * 3;
+            data.extend_from_slice(&img.data[row..row + w as usize * 3]);
+        }
+        Ok(RgbImage {
+            width: w,
+            height: h,
+            data,
+        })
+    };
+    let left = crop(demo("sequences/00/image_2/000000.png")?)?;
+    let right = crop(demo("sequences/00/image_3/000000.png")?)?;
+    let cfg = args.sgm.config(sphere::stereo::SgmConfig::default());
+    let backend = args.backend.open()?;
+    let t0 = Instant::now();
+    let mut m = StereoMatcher::new(&backend, left.width, left.height, &cfg)?;
+    m.run(&left, &right)?;
+    let first = t0.elapsed().as_secs_f64();
+    let mut totals = Vec::new();
+    let mut stages: Vec<(String, Vec<f64>, u64)> = Vec::new();
+    for _ in 0..args.runs.max(1) {
+        let t0 = Instant::now();
+        m.run(&left, &right)?;
+        totals.push(t0.elapsed().as_secs_f64());
+        if let Some(p) = m.profile() {
+            for (i, n) in p.nodes.iter().enumerate() {
+                if stages.len() <= i {
+                    stages.push((n.name.clone(), Vec::new(), n.flops));
+                }
+                stages[i].1.push(n.seconds);
+            }
+        }
+    }
+    println!(
+        "stereo {}x{} on {}: {}; build + first run {first:.2} s",
+        left.width,
+        left.height,
+        backend.name(),
+        super::stereo::describe(&cfg)
+    );
+    println!(
+        "{:<24} {:>10} {:>7} {:>16}",
+        "stage", "ms", "share", "M cell updates/s"
+    );
+    let times: Vec<f64> = stages.iter().map(|s| median(s.1.clone())).collect();
+    let sum: f64 = times.iter().sum();
+    for ((name, _, work), t) in stages.iter().zip(&times) {
+        println!(
+            "{name:<24} {:>10.1} {:>6.1}% {:>16.1}",
+            t * 1e3,
+            100.0 * t / sum.max(1e-12),
+            *work as f64 / t.max(1e-12) / 1e6
+        );
+    }
+    println!(
+        "{:<24} {:>10.1}  (sum of stage times)",
+        "total (device)",
+        sum * 1e3
+    );
+    println!(
+        "{:<24} {:>10.1}  (median of {} runs, with upload and readback)",
+        "wall per pair",
+        median(totals) * 1e3,
+        args.runs.max(1)
+    );
+    if let Some(b) = m.device_bytes() {
+        println!(
+            "planned device memory {:.1} MiB",
+            b as f64 / (1u64 << 20) as f64
         );
     }
     Ok(())

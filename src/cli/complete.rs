@@ -18,6 +18,8 @@ use sphere::model::stages::STAGES;
 use sphere::model::{Config, Engine, EngineOptions, Weights};
 
 use super::common::BackendArgs;
+use super::stereo::SgmArgs;
+use sphere::stereo::SgmConfig;
 
 #[derive(Args, Debug)]
 pub struct CompleteArgs {
@@ -44,6 +46,12 @@ pub struct CompleteArgs {
     /// `none`, or a root with the same layout.
     #[arg(long, default_value = "auto")]
     pub depth: String,
+    /// Depth from the stereo pair instead: semi-global matching of image_2 and image_3
+    /// on the device (the SGM options below), back-projected into the LiDAR frame.
+    #[arg(long, conflicts_with = "depth")]
+    pub stereo: bool,
+    #[command(flatten)]
+    pub sgm: SgmArgs,
     /// Also write npy and/or ply per frame (OUT/sequences/SS/{npy,ply}/).
     #[arg(long, value_delimiter = ',')]
     pub export: Vec<String>,
@@ -114,6 +122,7 @@ pub fn run_cli(args: &CompleteArgs) -> anyhow::Result<()> {
                 .clone()
                 .unwrap_or_else(|| PathBuf::from("sphere-demo")),
             weights: args.weights.clone(),
+            stereo: args.stereo,
             backend: args.backend.clone(),
         });
     };
@@ -154,7 +163,16 @@ fn complete_job(
             other => anyhow::bail!("--export {other:?}: expected npy and/or ply"),
         }
     }
+    let backend = args.backend.open()?;
     let depth = match args.depth.as_str() {
+        _ if args.stereo => {
+            let config = args.sgm.config(SgmConfig::for_points());
+            eprintln!("stereo depth: {}", super::stereo::describe(&config));
+            DepthSource::Stereo {
+                backend: backend.clone(),
+                config,
+            }
+        }
         "none" => DepthSource::None,
         "auto" => DepthSource::Root(data.to_path_buf()),
         dir => DepthSource::Root(PathBuf::from(dir)),
@@ -172,7 +190,6 @@ fn complete_job(
         }
     }
 
-    let backend = args.backend.open()?;
     eprintln!(
         "config {} on {}, {} frames",
         cfg.name,

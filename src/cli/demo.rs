@@ -13,6 +13,7 @@ use sphere::viewer::bev::{birds_eye, side_by_side};
 
 use super::common::BackendArgs;
 use super::complete::{run_job_and_finish, CompleteArgs};
+use super::stereo::SgmArgs;
 
 #[derive(Args, Debug, Clone)]
 pub struct DemoArgs {
@@ -22,6 +23,10 @@ pub struct DemoArgs {
     /// Weights to use instead of the embedded model.
     #[arg(long)]
     pub weights: Option<PathBuf>,
+    /// Depth from the embedded stereo pairs (semi-global matching) instead of the
+    /// pseudo-LiDAR points.
+    #[arg(long)]
+    pub stereo: bool,
     #[command(flatten)]
     pub backend: BackendArgs,
 }
@@ -38,6 +43,8 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
         weights: args.weights.clone(),
         frames: None,
         depth: "auto".into(),
+        stereo: args.stereo,
+        sgm: SgmArgs::default(),
         export: Vec::new(),
         eval: true,
         shard: None,

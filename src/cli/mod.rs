@@ -6,3 +6,4 @@ pub mod demo;
 pub mod eval;
 pub mod export;
 pub mod info;
+pub mod stereo;

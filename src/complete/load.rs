@@ -2,28 +2,33 @@
 //! the config's frame offsets, their projections, and the depth source (points .bin or
 //! a depth PNG back-projected into the LiDAR frame).
 
+use std::collections::hash_map::Entry;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use super::job::JobFrame;
+use crate::backend::Backend;
 use crate::data::calib::{invert_rigid, Calib, Mat4};
-use crate::data::image::{read_depth_png, read_rgb};
+use crate::data::image::{read_depth_png, read_rgb, RgbImage};
 use crate::data::layout::{frame_name, Sequence};
 use crate::data::points::read_points;
 use crate::data::poses::read_poses;
 use crate::data::DataError;
 use crate::model::frame::{p2, projections, FrameInput, View};
 use crate::model::Config;
+use crate::stereo::{disparity_to_depth, SgmConfig, StereoGeometry, StereoMatcher};
 
 /// Where depth comes from.
-#[derive(Clone, Debug, PartialEq, Eq)]
+#[derive(Clone)]
 pub enum DepthSource {
     /// No depth: the occupancy prior is empty.
     None,
     /// `ROOT/sequences/SS/velodyne/NNNNNN.bin` or `ROOT/sequences/SS/depth/NNNNNN.png`,
     /// whichever exists (points first).
     Root(PathBuf),
+    /// Semi-global matching of `image_2` and `image_3` of the frame on `backend`.
+    Stereo { backend: Backend, config: SgmConfig },
 }
 
 struct SequenceGeometry {
@@ -38,6 +43,8 @@ pub struct FrameLoader {
     config: Config,
     depth: DepthSource,
     sequences: HashMap<String, Arc<SequenceGeometry>>,
+    /// Stereo matchers by image size (sequences differ).
+    matchers: HashMap<(u32, u32), StereoMatcher>,
 }
 
 impl FrameLoader {
@@ -47,6 +54,7 @@ impl FrameLoader {
             config: config.clone(),
             depth,
             sequences: HashMap::new(),
+            matchers: HashMap::new(),
         }
     }
 
@@ -103,6 +111,15 @@ impl FrameLoader {
         }
         let points = match &self.depth {
             DepthSource::None => None,
+            DepthSource::Stereo { backend, config } => {
+                let current = self.config.frames.iter().position(|&o| o == 0);
+                let left = match current.and_then(|i| views[i].as_ref()) {
+                    Some(v) => v.image.clone(),
+                    None => read_rgb(&seq.image(f.frame))?,
+                };
+                let (backend, config) = (backend.clone(), *config);
+                Some(self.stereo_points(&seq, f.frame, &g, &left, &backend, &config)?)
+            }
             DepthSource::Root(root) => {
                 let s = Sequence::new(root, &f.sequence);
                 let bin = s.velodyne(f.frame);
@@ -120,6 +137,42 @@ impl FrameLoader {
             }
         };
         Ok(FrameInput { views, points })
+    }
+}
+
+impl FrameLoader {
+    /// LiDAR-frame points of the frame's stereo depth (image_2 = `left`, image_3).
+    fn stereo_points(
+        &mut self,
+        seq: &Sequence,
+        frame: u32,
+        g: &SequenceGeometry,
+        left: &RgbImage,
+        backend: &Backend,
+        config: &SgmConfig,
+    ) -> Result<Vec<[f32; 4]>, DataError> {
+        let right_path = seq
+            .dir
+            .join("image_3")
+            .join(format!("{}.png", frame_name(frame)));
+        let right = read_rgb(&right_path)?;
+        let geom = StereoGeometry::from_calib(&g.calib)
+            .map_err(|e| DataError::format(&seq.calib(), e.to_string()))?;
+        let matcher = match self.matchers.entry((left.width, left.height)) {
+            Entry::Occupied(e) => e.into_mut(),
+            Entry::Vacant(e) => e.insert(
+                StereoMatcher::new(backend, left.width, left.height, config)
+                    .map_err(|e| DataError::format(&right_path, format!("stereo matcher: {e}")))?,
+            ),
+        };
+        let disp = matcher
+            .run(left, &right)
+            .map_err(|e| DataError::format(&right_path, format!("stereo matching: {e}")))?;
+        Ok(depth_to_points(
+            &disparity_to_depth(&disp, &geom),
+            &g.calib,
+            &g.tr,
+        ))
     }
 }
 

@@ -41,7 +41,14 @@ pub fn image_size(path: &Path) -> Result<(u32, u32), DataError> {
 /// Reads an 8-bit colour or grey image as RGB (grey is replicated, alpha dropped).
 /// A 16-bit image is an error: it is probably a depth map.
 pub fn read_rgb(path: &Path) -> Result<RgbImage, DataError> {
-    let img = decode(path)?;
+    decode_rgb(&read_file(path)?, path)
+}
+
+/// [`read_rgb`] of encoded bytes; `path` names them in errors.
+pub fn decode_rgb(bytes: &[u8], path: &Path) -> Result<RgbImage, DataError> {
+    let img = reader(bytes, path)?
+        .decode()
+        .map_err(|e| DataError::format(path, format!("not a readable image: {e}")))?;
     match img {
         DynamicImage::ImageRgb8(_)
         | DynamicImage::ImageRgba8(_)
@@ -95,8 +102,23 @@ pub fn read_depth_png(path: &Path) -> Result<DepthImage, DataError> {
 /// Writes a depth map as a 16-bit PNG (metres x 256, rounded, clamped to the u16 range;
 /// negative or non-finite depths become 0 = no depth) atomically.
 pub fn write_depth_png(path: &Path, depth: &DepthImage) -> Result<(), DataError> {
-    let values: Vec<u16> = depth
-        .metres
+    write_scaled_u16_png(path, depth.width, depth.height, &depth.metres)
+}
+
+/// Writes a disparity map in the KITTI stereo-benchmark encoding: 16-bit PNG, pixels
+/// x 256, 0 = invalid (negative values, as this crate marks invalid pixels, become 0).
+pub fn write_disparity_png(
+    path: &Path,
+    width: u32,
+    height: u32,
+    disparity: &[f32],
+) -> Result<(), DataError> {
+    write_scaled_u16_png(path, width, height, disparity)
+}
+
+/// Values x 256, rounded, clamped to u16, non-positive or non-finite as 0.
+fn write_scaled_u16_png(path: &Path, width: u32, height: u32, v: &[f32]) -> Result<(), DataError> {
+    let values: Vec<u16> = v
         .iter()
         .map(|&m| {
             if m.is_finite() && m > 0.0 {
@@ -107,9 +129,8 @@ pub fn write_depth_png(path: &Path, depth: &DepthImage) -> Result<(), DataError>
         })
         .collect();
     let len = values.len();
-    let buf =
-        image::ImageBuffer::<image::Luma<u16>, _>::from_raw(depth.width, depth.height, values)
-            .ok_or_else(|| wrong_buffer(path, depth.width, depth.height, 1, len))?;
+    let buf = image::ImageBuffer::<image::Luma<u16>, _>::from_raw(width, height, values)
+        .ok_or_else(|| wrong_buffer(path, width, height, 1, len))?;
     write_png(path, DynamicImage::ImageLuma16(buf))
 }
 

@@ -47,6 +47,34 @@ pub const SOURCES: &[(&str, &str)] = &[
     ("topk.wgsl", include_str!("../../shaders/topk.wgsl")),
     ("gaussian.wgsl", include_str!("../../shaders/gaussian.wgsl")),
     ("head.wgsl", include_str!("../../shaders/head.wgsl")),
+    (
+        "stereo_census.wgsl",
+        include_str!("../../shaders/stereo_census.wgsl"),
+    ),
+    (
+        "stereo_cost.wgsl",
+        include_str!("../../shaders/stereo_cost.wgsl"),
+    ),
+    (
+        "stereo_aggregate.wgsl",
+        include_str!("../../shaders/stereo_aggregate.wgsl"),
+    ),
+    (
+        "stereo_wta.wgsl",
+        include_str!("../../shaders/stereo_wta.wgsl"),
+    ),
+    (
+        "stereo_lrcheck.wgsl",
+        include_str!("../../shaders/stereo_lrcheck.wgsl"),
+    ),
+    (
+        "stereo_texture.wgsl",
+        include_str!("../../shaders/stereo_texture.wgsl"),
+    ),
+    (
+        "stereo_median.wgsl",
+        include_str!("../../shaders/stereo_median.wgsl"),
+    ),
 ];
 
 /// A shader with its includes expanded, and where each of its lines came from.

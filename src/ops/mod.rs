@@ -14,6 +14,7 @@ pub mod lift;
 pub mod matmul;
 pub mod pool;
 pub mod reduce;
+pub mod stereo;
 pub mod topk;
 pub mod tpv;
 pub mod upsample;
@@ -76,6 +77,8 @@ pub enum Op {
     GaussianParams(gaussian::GaussianParams),
     /// Voxel head + Gaussian splatting + argmax in one pass (SPEC §4.5).
     HeadSplat(head::HeadSplat),
+    /// A stage of semi-global stereo matching (census, cost, aggregation, ...).
+    Stereo(stereo::StereoOp),
 }
 
 impl Op {
@@ -108,6 +111,7 @@ impl Op {
             Op::TopK(_) => "topk",
             Op::GaussianParams(_) => "gaussians",
             Op::HeadSplat(_) => "head_splat",
+            Op::Stereo(s) => s.name(),
         }
     }
 
@@ -122,6 +126,7 @@ impl Op {
             Op::Conv(c) if c.residual => 2,
             Op::HeadSplat(_) => 3,
             Op::TpvFuse(_) => 5,
+            Op::Stereo(s) => s.inputs(),
             _ => 1,
         };
         if ins.len() != want {
@@ -266,6 +271,7 @@ impl Op {
                 let shapes: Vec<&[usize]> = ins.iter().map(|(s, _)| *s).collect();
                 h.shapes(&shapes)
             }
+            Op::Stereo(s) => s.infer(ins),
         }
     }
 
@@ -277,6 +283,7 @@ impl Op {
             Op::TpvFuse(t) => return t.cpu(ins),
             Op::TopK(t) => return t.cpu(x),
             Op::HeadSplat(h) => return h.cpu(x, ins[1], ins[2]),
+            Op::Stereo(s) => return s.cpu(ins),
             _ => {}
         }
         vec![match self {
@@ -296,7 +303,9 @@ impl Op {
             Op::Cast { to } => cast::cast_cpu(x, *to),
             Op::ImageNormalize(n) => n.cpu(x),
             Op::GaussianParams(g) => g.cpu(x, ins[1]),
-            Op::Lift(_) | Op::TpvFuse(_) | Op::TopK(_) | Op::HeadSplat(_) => unreachable!(),
+            Op::Lift(_) | Op::TpvFuse(_) | Op::TopK(_) | Op::HeadSplat(_) | Op::Stereo(_) => {
+                unreachable!()
+            }
         }]
     }
 
@@ -318,7 +327,11 @@ impl Op {
         outs: &[TensorDesc],
     ) -> Result<Vec<Launch>, OpError> {
         let partwise = matches!(self, Op::Unary(_) | Op::Binary(_) | Op::ChannelAffine(_));
-        let rows_split_ok = matches!(self, Op::Conv(_) | Op::MatMul | Op::Linear(_));
+        // Stereo stages check their own tensors: their volumes split into row bands.
+        let rows_split_ok = matches!(
+            self,
+            Op::Conv(_) | Op::MatMul | Op::Linear(_) | Op::Stereo(_)
+        );
         if !partwise && !rows_split_ok {
             for (i, t) in ins.iter().chain(outs).enumerate() {
                 if !t.is_single() {
@@ -352,6 +365,7 @@ impl Op {
             Op::TopK(t) => Ok(t.launches(ins[0].numel())),
             Op::GaussianParams(g) => Ok(vec![g.launch(ins[0].shape[0])]),
             Op::HeadSplat(h) => Ok(h.launches(&ins[0].shape, ins[1].shape[0])),
+            Op::Stereo(s) => s.launches(ins, outs),
         }
     }
 
@@ -364,6 +378,7 @@ impl Op {
             Op::Conv(c) => 2 * n_out * c.macs_per_output(),
             // Per output voxel: 8 taps per channel, LayerNorm, the N x C projection.
             Op::HeadSplat(h) => 2 * n_out * (ins[0][0] * (8 + h.classes) + 3 * ins[0][0]) as u64,
+            Op::Stereo(s) => s.work(outs),
             _ => n_out,
         }
     }

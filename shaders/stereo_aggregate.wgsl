@@ -1,0 +1,118 @@
+// SGM path aggregation over one band of rows, one direction (dx, dy) a launch:
+//   L(p, d) = C(p, d) + min(L(q, d), L(q, d±1) + P1, min_k L(q, k) + P2) - min_k L(q, k)
+// with q = p - (dx, dy) (L = C where q is outside the image), and the sum over paths
+// S(p, d) += L(p, d) in u16 pairs. Each thread walks one path line and keeps its D path
+// costs in registers, so every pixel of a line is visited by exactly one thread: no
+// atomics, and the result does not depend on scheduling.
+//
+// `rows`: horizontal paths, one thread per row of the band. `lines`: paths with dy != 0,
+// one thread per line crossing the band, walked row by row; a line entering the band
+// takes its path costs from `carry_in` (the last row of the band before), and the
+// band's last row leaves them in `carry_out` for the next.
+#include "common.wgsl"
+
+struct Params {
+    w: u32, d: u32, dwc: u32, dws: u32,
+    p1: u32, p2: u32, dx: i32, dy: i32,
+    y0: u32, rows: u32, cost_row0: u32, sum_row0: u32,
+    first: u32, has_prev: u32,
+}
+
+const INF: u32 = 0x3fffffffu;
+
+@group(0) @binding(0) var<uniform> params: Params;
+@group(0) @binding(1) var<storage, read> cost: array<u32>;
+@group(0) @binding(2) var<storage, read_write> sums: array<u32>;
+@group(0) @binding(3) var<storage, read> carry_in: array<u32>;
+@group(0) @binding(4) var<storage, read_write> carry_out: array<u32>;
+
+fn add_sum(i: u32, v: u32) {
+    if (params.first == 1u) { sums[i] = v; } else { sums[i] = sums[i] + v; }
+}
+
+// One step of the recursion at pixel (x, y): updates the path costs `l` in place and
+// returns their new minimum. `have` says whether `l` holds the previous pixel's costs.
+fn step(l: ptr<function, array<u32, 256>>, have: bool, prev_min: u32, x: u32, y: u32) -> u32 {
+    let cbase = ((y - params.cost_row0) * params.w + x) * params.dwc;
+    let sbase = ((y - params.sum_row0) * params.w + x) * params.dws;
+    var left = INF;
+    var new_min = INF;
+    var pair = 0u;
+    for (var d = 0u; d < params.d; d++) {
+        let c = (cost[cbase + d / 4u] >> (8u * (d % 4u))) & 255u;
+        let cur = (*l)[d];
+        var v = c;
+        if (have) {
+            var right = INF;
+            if (d + 1u < params.d) { right = (*l)[d + 1u]; }
+            let m = min(min(cur, min(left, right) + params.p1), prev_min + params.p2);
+            v = c + m - prev_min;
+        }
+        left = cur;
+        (*l)[d] = v;
+        new_min = min(new_min, v);
+        if (d % 2u == 0u) {
+            pair = v;
+        } else {
+            add_sum(sbase + d / 2u, pair | (v << 16u));
+        }
+    }
+    if (params.d % 2u == 1u) { add_sum(sbase + params.d / 2u, pair); }
+    return new_min;
+}
+
+@compute @workgroup_size(WG)
+fn rows(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+        @builtin(local_invocation_index) lid: u32) {
+    let i = thread_index(wid, nwg, lid);
+    if (i >= params.rows) { return; }
+    let y = params.y0 + i;
+    var l: array<u32, 256>;
+    var prev_min = 0u;
+    for (var t = 0u; t < params.w; t++) {
+        var x = t;
+        if (params.dx < 0) { x = params.w - 1u - t; }
+        prev_min = step(&l, t > 0u, prev_min, x, y);
+    }
+}
+
+@compute @workgroup_size(WG)
+fn lines(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+         @builtin(local_invocation_index) lid: u32) {
+    let i = thread_index(wid, nwg, lid);
+    var n = params.w;
+    if (params.dx != 0) { n = params.w + params.rows - 1u; }
+    if (i >= n) { return; }
+    // Line i starts at column s in the band's first row (walk order) and moves dx a row.
+    var s = i32(i);
+    if (params.dx > 0) { s = s - i32(params.rows) + 1; }
+    let w = i32(params.w);
+    var l: array<u32, 256>;
+    var prev_min = 0u;
+    for (var r = 0u; r < params.rows; r++) {
+        var y = params.y0 + r;
+        if (params.dy < 0) { y = params.y0 + params.rows - 1u - r; }
+        let xi = s + params.dx * i32(r);
+        if (xi < 0 || xi >= w) { continue; }
+        let x = u32(xi);
+        let qx = xi - params.dx;
+        let q_inside = qx >= 0 && qx < w;
+        var have = q_inside && r > 0u;
+        if (r == 0u && q_inside && params.has_prev == 1u) {
+            let base = u32(qx) * params.d;
+            var m = INF;
+            for (var d = 0u; d < params.d; d++) {
+                let v = carry_in[base + d];
+                l[d] = v;
+                m = min(m, v);
+            }
+            prev_min = m;
+            have = true;
+        }
+        prev_min = step(&l, have, prev_min, x, y);
+        if (r + 1u == params.rows) {
+            let base = x * params.d;
+            for (var d = 0u; d < params.d; d++) { carry_out[base + d] = l[d]; }
+        }
+    }
+}

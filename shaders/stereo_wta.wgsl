@@ -1,0 +1,55 @@
+// Winner-take-all over the path sums of one part of rows: the left disparity of least
+// sum (ties to the smaller) refined by a parabola through its neighbours (-1 when a sum
+// two or more disparities away comes within `uniqueness` percent), and the right
+// image's integer disparity argmin_d S(x + d, y, d). Matches ops::stereo::wta_cpu.
+#include "common.wgsl"
+
+struct Params { w: u32, d: u32, dws: u32, row0: u32, rows: u32, uniqueness: u32 }
+
+@group(0) @binding(0) var<uniform> params: Params;
+@group(0) @binding(1) var<storage, read> sums: array<u32>;
+@group(0) @binding(2) var<storage, read_write> left: array<f32>;
+@group(0) @binding(3) var<storage, read_write> right: array<u32>;
+
+fn sum_at(p: u32, d: u32) -> u32 {
+    return (sums[p * params.dws + d / 2u] >> (16u * (d % 2u))) & 0xffffu;
+}
+
+@compute @workgroup_size(WG)
+fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+        @builtin(local_invocation_index) lid: u32) {
+    let p = thread_index(wid, nwg, lid);
+    if (p >= params.rows * params.w) { return; }
+    let x = p % params.w;
+    var best = 0u;
+    var best_s = 0xffffffffu;
+    for (var d = 0u; d < params.d; d++) {
+        let v = sum_at(p, d);
+        if (v < best_s) { best_s = v; best = d; }
+    }
+    var second = 0xffffffffu;
+    for (var d = 0u; d < params.d; d++) {
+        if (d + 1u < best || d > best + 1u) { second = min(second, sum_at(p, d)); }
+    }
+    // Sums are 16-bit, so both products stay below 2^32 (no second: always unique).
+    let unique = second == 0xffffffffu || second * (100u - params.uniqueness) >= best_s * 100u;
+    var disp = f32(best);
+    if (!unique) {
+        disp = -1.0;
+    } else if (best > 0u && best + 1u < params.d) {
+        let a = i32(sum_at(p, best - 1u));
+        let c = i32(sum_at(p, best + 1u));
+        let den = a + c - 2 * i32(best_s);
+        if (den > 0) { disp += f32(a - c) / f32(2 * den); }
+    }
+    var rbest = 0u;
+    var rbest_s = 0xffffffffu;
+    let nd = min(params.d, params.w - x);
+    for (var d = 0u; d < nd; d++) {
+        let v = sum_at(p + d, d);
+        if (v < rbest_s) { rbest_s = v; rbest = d; }
+    }
+    let g = params.row0 * params.w + p;
+    left[g] = disp;
+    right[g] = rbest;
+}

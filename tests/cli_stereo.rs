@@ -1,0 +1,129 @@
+//! `sphere stereo` and `sphere complete --stereo` end to end on the embedded demo
+//! sequence (synthetic pairs with rendered ground-truth depth).
+use std::path::Path;
+use std::process::{Command, Output};
+
+use sphere::assets::write_demo_dataset;
+use sphere::data::image::read_depth_png;
+use sphere::data::points::read_points;
+
+fn sphere(args: &[&str]) -> (Output, String) {
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_sphere"));
+    cmd.args(args).env("RUST_BACKTRACE", "0");
+    if std::env::var_os("XDG_RUNTIME_DIR").is_none() {
+        cmd.env("XDG_RUNTIME_DIR", std::env::temp_dir());
+    }
+    let out = cmd.output().unwrap();
+    let text =
+        String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr);
+    println!("{text}");
+    (out, text)
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+#[test]
+fn stereo_writes_depth_disparity_and_points_of_the_demo_pair() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (out, text) = sphere(&[
+        "stereo",
+        "--out",
+        s(tmp.path()),
+        "--frames",
+        "0",
+        "--eval",
+        "--write",
+        "depth,disparity,points",
+    ]);
+    assert!(out.status.success(), "{text}");
+    assert!(text.contains("D1 "), "{text}");
+    let seq = tmp.path().join("sequences/00");
+    let depth = read_depth_png(&seq.join("depth/000000.png")).unwrap();
+    assert_eq!((depth.width, depth.height), (1241, 376));
+    let truth = read_depth_png(&tmp.path().join("input/sequences/00/depth/000000.png")).unwrap();
+    // Where both have depth, most stereo depths are within 5 % of the rendered ones
+    // (measured 85.8 %).
+    let (mut both, mut close) = (0, 0);
+    for (&z, &t) in depth.metres.iter().zip(&truth.metres) {
+        if z > 0.0 && t > 0.0 {
+            both += 1;
+            close += ((z - t).abs() <= 0.05 * t) as usize;
+        }
+    }
+    println!("{close} of {both} depths within 5 %");
+    assert!(both > 150_000 && close as f64 > 0.8 * both as f64);
+    assert!(seq.join("disparity/000000.png").exists());
+    let points = read_points(&seq.join("velodyne/000000.bin")).unwrap();
+    // LiDAR frame: x forward, most points ahead of the car and below 5 m.
+    let ahead = points.iter().filter(|p| p[0] > 0.0 && p[2] < 5.0).count();
+    assert!(points.len() > 100_000 && ahead as f64 > 0.95 * points.len() as f64);
+}
+
+#[test]
+fn stereo_names_a_missing_right_image() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = tmp.path().join("data");
+    write_demo_dataset(&root).unwrap();
+    let right = root.join("sequences/00/image_3/000001.png");
+    std::fs::remove_file(&right).unwrap();
+    let (out, text) = sphere(&[
+        "stereo",
+        "--data",
+        s(&root),
+        "--sequences",
+        "00",
+        "--out",
+        s(&tmp.path().join("o")),
+    ]);
+    assert!(!out.status.success());
+    assert!(text.contains("image_3/000001.png"), "{text}");
+    // Options are checked before any work.
+    let (out, text) = sphere(&["stereo", "--out", s(tmp.path()), "--paths", "6"]);
+    assert!(!out.status.success());
+    assert!(text.contains("4 or 8 paths"), "{text}");
+}
+
+/// `complete --stereo` on demo frame 0, the only labelled one: measured SC IoU 48.94 and
+/// mIoU 21.80 (with the pseudo-LiDAR points 56.89 / 26.35, without depth lower); the
+/// floors sit just below.
+#[test]
+fn complete_with_stereo_depth_scores_above_the_floor() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = tmp.path().join("data");
+    write_demo_dataset(&root).unwrap();
+    let out_dir = tmp.path().join("out");
+    let (out, text) = sphere(&[
+        "complete",
+        "--data",
+        s(&root),
+        "--sequences",
+        "00",
+        "--out",
+        s(&out_dir),
+        "--stereo",
+        "--eval",
+    ]);
+    assert!(out.status.success(), "{text}");
+    assert!(
+        text.contains("8 paths"),
+        "the points settings apply: {text}"
+    );
+    let scores: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out_dir.join("scores.json")).unwrap()).unwrap();
+    println!("{scores}");
+    let get = |k: &str| {
+        scores[k]
+            .as_f64()
+            .unwrap_or_else(|| panic!("no {k} in {scores}"))
+    };
+    let (miou, sc) = (get("miou"), get("sc_iou"));
+    assert!(
+        sc > SC_IOU_FLOOR && miou > MIOU_FLOOR,
+        "SC IoU {sc}, mIoU {miou}"
+    );
+}
+
+const SC_IOU_FLOOR: f64 = 0.46;
+const MIOU_FLOOR: f64 = 0.20;
