@@ -56,9 +56,10 @@ fn stereo_writes_depth_disparity_and_points_of_the_demo_pair() {
     assert!(both > 150_000 && close as f64 > 0.8 * both as f64);
     assert!(seq.join("disparity/000000.png").exists());
     let points = read_points(&seq.join("velodyne/000000.bin")).unwrap();
-    // LiDAR frame: x forward, most points ahead of the car and below 5 m.
-    let ahead = points.iter().filter(|p| p[0] > 0.0 && p[2] < 5.0).count();
-    assert!(points.len() > 100_000 && ahead as f64 > 0.95 * points.len() as f64);
+    // LiDAR frame: x forward, z up; the scene's buildings are at most 18 m high.
+    let ahead = points.iter().filter(|p| p[0] > 0.0 && p[2] < 20.0).count();
+    println!("{} points, {ahead} ahead and below 20 m", points.len());
+    assert!(points.len() > 100_000 && ahead as f64 > 0.99 * points.len() as f64);
 }
 
 #[test]
