@@ -9,13 +9,18 @@
 // one thread per line crossing the band, walked row by row; a line entering the band
 // takes its path costs from `carry_in` (the last row of the band before), and the
 // band's last row leaves them in `carry_out` for the next.
+//
+// A launch walks only steps [t0, t0 + steps) of its lines and parks the path costs in
+// `state` (one row of D per line) for the next launch: llvmpipe stops every loop of an
+// invocation after 65535 iterations in all (gallivm's loop limiter), and a whole
+// 1241-pixel walk over 192 disparities needs far more.
 #include "common.wgsl"
 
 struct Params {
     w: u32, d: u32, dwc: u32, dws: u32,
     p1: u32, p2: u32, dx: i32, dy: i32,
     y0: u32, rows: u32, cost_row0: u32, sum_row0: u32,
-    first: u32, has_prev: u32,
+    first: u32, has_prev: u32, t0: u32, steps: u32,
 }
 
 const INF: u32 = 0x3fffffffu;
@@ -25,40 +30,78 @@ const INF: u32 = 0x3fffffffu;
 @group(0) @binding(2) var<storage, read_write> sums: array<u32>;
 @group(0) @binding(3) var<storage, read> carry_in: array<u32>;
 @group(0) @binding(4) var<storage, read_write> carry_out: array<u32>;
+@group(0) @binding(5) var<storage, read_write> state: array<u32>;
 
 fn add_sum(i: u32, v: u32) {
     if (params.first == 1u) { sums[i] = v; } else { sums[i] = sums[i] + v; }
 }
 
+// One disparity of the recursion: returns (new L, old L) and updates l[d].
+fn cell(l: ptr<function, array<u32, 256>>, d: u32, c: u32, have: bool, left: u32,
+        prev_min: u32) -> vec2<u32> {
+    let cur = (*l)[d];
+    var v = c;
+    if (have) {
+        var right = INF;
+        if (d + 1u < params.d) { right = (*l)[d + 1u]; }
+        v = c + min(min(cur, min(left, right) + params.p1), prev_min + params.p2) - prev_min;
+    }
+    (*l)[d] = v;
+    return vec2<u32>(v, cur);
+}
+
 // One step of the recursion at pixel (x, y): updates the path costs `l` in place and
 // returns their new minimum. `have` says whether `l` holds the previous pixel's costs.
+// A cost word (4 disparities) an iteration, unrolled: one loop back-edge per word.
 fn step(l: ptr<function, array<u32, 256>>, have: bool, prev_min: u32, x: u32, y: u32) -> u32 {
     let cbase = ((y - params.cost_row0) * params.w + x) * params.dwc;
     let sbase = ((y - params.sum_row0) * params.w + x) * params.dws;
     var left = INF;
     var new_min = INF;
-    var pair = 0u;
-    for (var d = 0u; d < params.d; d++) {
-        let c = (cost[cbase + d / 4u] >> (8u * (d % 4u))) & 255u;
-        let cur = (*l)[d];
-        var v = c;
-        if (have) {
-            var right = INF;
-            if (d + 1u < params.d) { right = (*l)[d + 1u]; }
-            let m = min(min(cur, min(left, right) + params.p1), prev_min + params.p2);
-            v = c + m - prev_min;
+    for (var wd = 0u; wd < params.dwc; wd++) {
+        let cw = cost[cbase + wd];
+        let d = 4u * wd;
+        let a = cell(l, d, cw & 255u, have, left, prev_min);
+        left = a.y;
+        new_min = min(new_min, a.x);
+        var lo = a.x;
+        if (d + 1u < params.d) {
+            let b = cell(l, d + 1u, (cw >> 8u) & 255u, have, left, prev_min);
+            left = b.y;
+            new_min = min(new_min, b.x);
+            lo = lo | (b.x << 16u);
         }
-        left = cur;
-        (*l)[d] = v;
-        new_min = min(new_min, v);
-        if (d % 2u == 0u) {
-            pair = v;
-        } else {
-            add_sum(sbase + d / 2u, pair | (v << 16u));
+        add_sum(sbase + 2u * wd, lo);
+        if (d + 2u < params.d) {
+            let e = cell(l, d + 2u, (cw >> 16u) & 255u, have, left, prev_min);
+            left = e.y;
+            new_min = min(new_min, e.x);
+            var hi = e.x;
+            if (d + 3u < params.d) {
+                let f = cell(l, d + 3u, cw >> 24u, have, left, prev_min);
+                left = f.y;
+                new_min = min(new_min, f.x);
+                hi = hi | (f.x << 16u);
+            }
+            add_sum(sbase + 2u * wd + 1u, hi);
         }
     }
-    if (params.d % 2u == 1u) { add_sum(sbase + params.d / 2u, pair); }
     return new_min;
+}
+
+// Loads parked path costs (from `state` or `carry_in`) into `l`; returns their minimum.
+fn load_state(l: ptr<function, array<u32, 256>>, line: u32) -> u32 {
+    var m = INF;
+    for (var d = 0u; d < params.d; d++) {
+        let v = state[line * params.d + d];
+        (*l)[d] = v;
+        m = min(m, v);
+    }
+    return m;
+}
+
+fn save_state(l: ptr<function, array<u32, 256>>, line: u32) {
+    for (var d = 0u; d < params.d; d++) { state[line * params.d + d] = (*l)[d]; }
 }
 
 @compute @workgroup_size(WG)
@@ -69,11 +112,14 @@ fn rows(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     let y = params.y0 + i;
     var l: array<u32, 256>;
     var prev_min = 0u;
-    for (var t = 0u; t < params.w; t++) {
+    if (params.t0 > 0u) { prev_min = load_state(&l, i); }
+    let end = min(params.t0 + params.steps, params.w);
+    for (var t = params.t0; t < end; t++) {
         var x = t;
         if (params.dx < 0) { x = params.w - 1u - t; }
         prev_min = step(&l, t > 0u, prev_min, x, y);
     }
+    if (end < params.w) { save_state(&l, i); }
 }
 
 @compute @workgroup_size(WG)
@@ -89,7 +135,8 @@ fn lines(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: ve
     let w = i32(params.w);
     var l: array<u32, 256>;
     var prev_min = 0u;
-    for (var r = 0u; r < params.rows; r++) {
+    let end = min(params.t0 + params.steps, params.rows);
+    for (var r = params.t0; r < end; r++) {
         var y = params.y0 + r;
         if (params.dy < 0) { y = params.y0 + params.rows - 1u - r; }
         let xi = s + params.dx * i32(r);
@@ -98,6 +145,10 @@ fn lines(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: ve
         let qx = xi - params.dx;
         let q_inside = qx >= 0 && qx < w;
         var have = q_inside && r > 0u;
+        if (r == params.t0 && have) {
+            // The previous pixel was walked by the launch before.
+            prev_min = load_state(&l, i);
+        }
         if (r == 0u && q_inside && params.has_prev == 1u) {
             let base = u32(qx) * params.d;
             var m = INF;
@@ -114,5 +165,9 @@ fn lines(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: ve
             let base = x * params.d;
             for (var d = 0u; d < params.d; d++) { carry_out[base + d] = l[d]; }
         }
+    }
+    if (end < params.rows) {
+        let xe = s + params.dx * i32(end - 1u);
+        if (xe >= 0 && xe < w) { save_state(&l, i); }
     }
 }

@@ -1,6 +1,6 @@
 // Matching cost: the Hamming distance of left and right census bits for disparities
 // 0..D, four u8 costs a word (disparity d in byte d % 4 of word d / 4). A right pixel
-// left of the image costs INVALID (63). One thread a word of one part of the volume.
+// left of the image costs INVALID (63), for one part (band of rows) of the volume.
 #include "common.wgsl"
 
 struct Params { w: u32, d: u32, dw: u32, row0: u32, rows: u32 }
@@ -15,23 +15,26 @@ const INVALID: u32 = 63u;
 @compute @workgroup_size(WG)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
         @builtin(local_invocation_index) lid: u32) {
-    let i = thread_index(wid, nwg, lid);
-    if (i >= params.rows * params.w * params.dw) { return; }
-    let word = i % params.dw;
-    let local = i / params.dw;
+    // One thread a pixel: its left census is loaded once and the right census words it
+    // compares are contiguous (x, x - 1, ...).
+    let local = thread_index(wid, nwg, lid);
+    if (local >= params.rows * params.w) { return; }
     let x = local % params.w;
-    let p = (params.row0 + local / params.w) * params.w + x;
+    let p = params.row0 * params.w + local;
     let l = vec2<u32>(left[2u * p], left[2u * p + 1u]);
-    var packed = 0u;
-    for (var k = 0u; k < 4u; k++) {
-        let d = 4u * word + k;
-        if (d >= params.d) { break; }
-        var c = INVALID;
-        if (x >= d) {
-            let q = p - d;
-            c = countOneBits(l.x ^ right[2u * q]) + countOneBits(l.y ^ right[2u * q + 1u]);
+    let out = local * params.dw;
+    for (var word = 0u; word < params.dw; word++) {
+        var packed = 0u;
+        for (var k = 0u; k < 4u; k++) {
+            let d = 4u * word + k;
+            if (d >= params.d) { break; }
+            var c = INVALID;
+            if (x >= d) {
+                let q = p - d;
+                c = countOneBits(l.x ^ right[2u * q]) + countOneBits(l.y ^ right[2u * q + 1u]);
+            }
+            packed |= c << (8u * k);
         }
-        packed |= c << (8u * k);
+        cost[out + word] = packed;
     }
-    cost[i] = packed;
 }

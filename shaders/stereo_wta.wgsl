@@ -21,15 +21,23 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     let p = thread_index(wid, nwg, lid);
     if (p >= params.rows * params.w) { return; }
     let x = p % params.w;
+    // Best over the words of this pixel's sums (two disparities a word).
     var best = 0u;
     var best_s = 0xffffffffu;
-    for (var d = 0u; d < params.d; d++) {
-        let v = sum_at(p, d);
-        if (v < best_s) { best_s = v; best = d; }
+    let base = p * params.dws;
+    for (var wd = 0u; wd < params.dws; wd++) {
+        let sw = sums[base + wd];
+        let lo = sw & 0xffffu;
+        if (lo < best_s) { best_s = lo; best = 2u * wd; }
+        let hi = sw >> 16u;
+        if (2u * wd + 1u < params.d && hi < best_s) { best_s = hi; best = 2u * wd + 1u; }
     }
     var second = 0xffffffffu;
-    for (var d = 0u; d < params.d; d++) {
-        if (d + 1u < best || d > best + 1u) { second = min(second, sum_at(p, d)); }
+    for (var wd = 0u; wd < params.dws; wd++) {
+        let sw = sums[base + wd];
+        let d = 2u * wd;
+        if (d + 1u < best || d > best + 1u) { second = min(second, sw & 0xffffu); }
+        if (d + 1u < params.d && (d + 2u < best || d > best)) { second = min(second, sw >> 16u); }
     }
     // Sums are 16-bit, so both products stay below 2^32 (no second: always unique).
     let unique = second == 0xffffffffu || second * (100u - params.uniqueness) >= best_s * 100u;

@@ -174,11 +174,15 @@ fn census_and_cost_match_the_references() {
 
 #[test]
 fn aggregation_matches_the_reference_for_4_and_8_paths() {
+    // The last two walk more than 1184 pixels of 192 disparities, past llvmpipe's
+    // 65535-iteration loop limiter: their walks are cut into several launches.
     for (h, w, d, paths) in [
         (29, 45, 21, 4),
         (29, 45, 21, 8),
         (16, 32, 32, 8),
         (7, 5, 3, 8),
+        (3, 1300, 192, 4),
+        (1300, 3, 192, 8),
     ] {
         let cost = random_costs(h, w, d, 5);
         let op = StereoOp::Aggregate(Aggregate {

@@ -92,7 +92,8 @@ pub enum StereoOp {
     Census,
     /// (left census, right census) -> u8 Hamming costs for disparities `0..D`.
     Cost { disparities: usize },
-    /// Costs -> the sum over paths of the path costs (plus two scratch rows).
+    /// Costs -> the sum over paths of the path costs (plus scratch: two carry rows and
+    /// the parked path costs of every line).
     Aggregate(Aggregate),
     /// Path sums -> left disparity (f32, sub-pixel; -1 where not unique) and right
     /// disparity (u32). `uniqueness` (percent): the best sum must beat every sum at
@@ -175,6 +176,7 @@ impl StereoOp {
                     (vec![h, w, sum_words(g.disparities)], DType::U32),
                     carry.clone(),
                     carry,
+                    (vec![w + h, g.disparities], DType::U32),
                 ])
             }
             StereoOp::Wta {
@@ -217,8 +219,10 @@ impl StereoOp {
             StereoOp::Census => vec![census_cpu(ins[0])],
             StereoOp::Cost { disparities } => vec![cost_cpu(ins[0], ins[1], disparities)],
             StereoOp::Aggregate(g) => {
-                let carry = HostTensor::zeros(&[ins[0].shape[1], g.disparities], DType::U32);
-                vec![aggregate_cpu(ins[0], &g), carry.clone(), carry]
+                let (h, w) = (ins[0].shape[0], ins[0].shape[1]);
+                let carry = HostTensor::zeros(&[w, g.disparities], DType::U32);
+                let state = HostTensor::zeros(&[w + h, g.disparities], DType::U32);
+                vec![aggregate_cpu(ins[0], &g), carry.clone(), carry, state]
             }
             StereoOp::Wta {
                 disparities,
@@ -288,12 +292,13 @@ impl StereoOp {
                         .bind(Bind::Input { input: 0, part: 0 })
                         .bind(Bind::Input { input: 1, part: 0 })
                         .bind(Bind::Output { output: 0, part: p })
-                        .threads((rows.len() * w * dw) as u64)
+                        .threads((rows.len() * w) as u64)
                     })
                     .collect())
             }
             StereoOp::Aggregate(g) => {
                 single(&outs[1], "path carry")?;
+                single(&outs[3], "path state")?;
                 Ok(aggregate_launches(&g, &ins[0], &outs[0]))
             }
             StereoOp::Wta {
@@ -392,9 +397,17 @@ fn bands(a: &[Range<usize>], b: &[Range<usize>]) -> Vec<(Range<usize>, usize, us
         .collect()
 }
 
+/// Loop iterations one invocation may run in all: llvmpipe's gallivm stops every loop of
+/// an invocation after 65535 iterations together (its loop limiter), silently, so the
+/// walks are cut into launches below that, with a margin.
+const LOOP_BUDGET: usize = 60_000;
+
 fn aggregate_launches(g: &Aggregate, cost: &TensorDesc, sums: &TensorDesc) -> Vec<Launch> {
     let (h, w) = (cost.shape[0], cost.shape[1]);
     let bands = bands(&cost.parts, &sums.parts);
+    // A step is one iteration per cost word plus the walk's own; loading and saving
+    // the parked state and the carry take up to 4 D more.
+    let steps = ((LOOP_BUDGET - 4 * g.disparities) / (cost_words(g.disparities) + 2)).max(1);
     let mut launches = Vec::new();
     for (k, &(dx, dy)) in directions(g.paths).iter().enumerate() {
         // Paths going down visit the bands top to bottom, paths going up bottom to top;
@@ -416,47 +429,50 @@ fn aggregate_launches(g: &Aggregate, cost: &TensorDesc, sums: &TensorDesc) -> Ve
                 (0, _) => w,
                 _ => w + rows.len() - 1,
             };
-            let params = [
-                w as u32,
-                g.disparities as u32,
-                cost_words(g.disparities) as u32,
-                sum_words(g.disparities) as u32,
-                g.p1,
-                g.p2,
-                dx as u32,
-                dy as u32,
-                rows.start as u32,
-                rows.len() as u32,
-                cost.parts[*cp].start as u32,
-                sums.parts[*sp].start as u32,
-                (k == 0) as u32,
-                has_prev as u32,
-            ];
+            let walk = if dy == 0 { w } else { rows.len() };
             let (cin, cout) = if j % 2 == 0 { (1, 2) } else { (2, 1) };
-            launches.push(
-                Launch::new(
-                    "stereo_aggregate.wgsl",
-                    if dy == 0 { "rows" } else { "lines" },
-                    &params,
-                )
-                .bind(Bind::Input {
-                    input: 0,
-                    part: *cp,
-                })
-                .bind(Bind::Output {
-                    output: 0,
-                    part: *sp,
-                })
-                .bind(Bind::Output {
-                    output: cin,
-                    part: 0,
-                })
-                .bind(Bind::Output {
-                    output: cout,
-                    part: 0,
-                })
-                .threads(lines as u64),
-            );
+            for t0 in (0..walk).step_by(steps) {
+                let params = [
+                    w as u32,
+                    g.disparities as u32,
+                    cost_words(g.disparities) as u32,
+                    sum_words(g.disparities) as u32,
+                    g.p1,
+                    g.p2,
+                    dx as u32,
+                    dy as u32,
+                    rows.start as u32,
+                    rows.len() as u32,
+                    cost.parts[*cp].start as u32,
+                    sums.parts[*sp].start as u32,
+                    (k == 0) as u32,
+                    has_prev as u32,
+                    t0 as u32,
+                    steps as u32,
+                ];
+                let entry = if dy == 0 { "rows" } else { "lines" };
+                launches.push(
+                    Launch::new("stereo_aggregate.wgsl", entry, &params)
+                        .bind(Bind::Input {
+                            input: 0,
+                            part: *cp,
+                        })
+                        .bind(Bind::Output {
+                            output: 0,
+                            part: *sp,
+                        })
+                        .bind(Bind::Output {
+                            output: cin,
+                            part: 0,
+                        })
+                        .bind(Bind::Output {
+                            output: cout,
+                            part: 0,
+                        })
+                        .bind(Bind::Output { output: 3, part: 0 })
+                        .threads(lines as u64),
+                );
+            }
         }
     }
     launches
