@@ -86,9 +86,9 @@ fn stereo_names_a_missing_right_image() {
     assert!(text.contains("4 or 8 paths"), "{text}");
 }
 
-/// `complete --stereo` on demo frame 0, the only labelled one: measured SC IoU 48.94 and
-/// mIoU 21.80 (with the pseudo-LiDAR points 56.89 / 26.35, without depth lower); the
-/// floors sit just below.
+/// `complete --stereo` on demo frame 0, the only labelled one: measured SC IoU 49.36 and
+/// mIoU 22.73 (with the pseudo-LiDAR points 56.89 / 26.35, without depth 44.48 /
+/// 12.46); the floors sit just below.
 #[test]
 fn complete_with_stereo_depth_scores_above_the_floor() {
     let tmp = tempfile::tempdir().unwrap();
@@ -126,5 +126,5 @@ fn complete_with_stereo_depth_scores_above_the_floor() {
     );
 }
 
-const SC_IOU_FLOOR: f64 = 0.46;
-const MIOU_FLOOR: f64 = 0.20;
+const SC_IOU_FLOOR: f64 = 0.47;
+const MIOU_FLOOR: f64 = 0.21;

@@ -342,8 +342,9 @@ fn matcher_recovers_a_box_in_front_of_a_wall() {
 }
 
 /// The embedded demo pair (synthetic KITTI street, rendered ground-truth depth): D1 of
-/// the default matcher. Measured on llvmpipe (2026-12-14): D1 4.63 % of the estimated
-/// pixels at density 65.3 %; the floors sit above / below that.
+/// the default matcher. Measured on llvmpipe (2026-12-14): D1 3.01 % of the estimated
+/// pixels at density 69.2 % (the points settings: 0.77 % at 19.2 %); the floors sit
+/// above / below that.
 #[test]
 fn demo_pair_d1_error_stays_below_the_measured_floor() {
     let seq = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/demo/sequences/00");
@@ -368,8 +369,8 @@ fn demo_pair_d1_error_stays_below_the_measured_floor() {
         100.0 * e.density()
     );
     assert!(e.ground_truth > 100_000);
-    assert!(e.d1_valid() < 0.06, "D1 {}", e.d1_valid());
-    assert!(e.density() > 0.60, "density {}", e.density());
+    assert!(e.d1_valid() < 0.04, "D1 {}", e.d1_valid());
+    assert!(e.density() > 0.65, "density {}", e.density());
 
     // The depth branch's settings keep fewer, better pixels.
     let cfg = SgmConfig::for_points();
@@ -380,6 +381,6 @@ fn demo_pair_d1_error_stays_below_the_measured_floor() {
         100.0 * p.d1_valid(),
         100.0 * p.density()
     );
-    assert!(p.d1_valid() < 0.75 * e.d1_valid(), "D1 {}", p.d1_valid());
-    assert!(p.density() > 0.08, "density {}", p.density());
+    assert!(p.d1_valid() < 0.5 * e.d1_valid(), "D1 {}", p.d1_valid());
+    assert!(p.density() > 0.15, "density {}", p.density());
 }

@@ -59,8 +59,8 @@ impl SgmConfig {
     /// For the depth branch's points (`sphere complete --stereo`): 8 paths and strict
     /// uniqueness and texture checks, so that fewer but cleaner points reach the
     /// occupancy prior, where one stray point marks a voxel occupied. On the held-out
-    /// synthetic frames it keeps 14 % of the pixels at D1 3.4 % and lifts SC IoU from
-    /// 41.4 (the depth-map defaults) to 49.1 (README, Stereo depth).
+    /// synthetic frames it keeps 19 % of the pixels at D1 0.9 % and lifts SC IoU from
+    /// 40.8 (the depth-map defaults) to 49.3 (README, Stereo depth).
     pub fn for_points() -> Self {
         Self {
             paths: 8,
