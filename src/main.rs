@@ -30,6 +30,8 @@ enum Command {
     Eval(cli::eval::EvalArgs),
     /// Depth from image_2 / image_3 by semi-global matching: depth PNGs, points, D1.
     Stereo(cli::stereo::StereoArgs),
+    /// Draw a frame offscreen: 3D voxels (+ anchors, Gaussians), bird's-eye, slice, image.
+    Render(cli::render::RenderArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -42,5 +44,6 @@ fn main() -> anyhow::Result<()> {
         Command::Export(args) => cli::export::run(args),
         Command::Eval(args) => cli::eval::run(args),
         Command::Stereo(args) => cli::stereo::run(args),
+        Command::Render(args) => cli::render::run(args),
     }
 }

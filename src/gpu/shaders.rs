@@ -48,6 +48,10 @@ pub const SOURCES: &[(&str, &str)] = &[
     ("gaussian.wgsl", include_str!("../../shaders/gaussian.wgsl")),
     ("head.wgsl", include_str!("../../shaders/head.wgsl")),
     (
+        "render_mesh.wgsl",
+        include_str!("../../shaders/render_mesh.wgsl"),
+    ),
+    (
         "stereo_census.wgsl",
         include_str!("../../shaders/stereo_census.wgsl"),
     ),

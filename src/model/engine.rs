@@ -61,9 +61,31 @@ pub struct Prediction {
     /// Per anchor: mean (3, feature voxel units), scale (3), rotation (w, x, y, z),
     /// opacity.
     pub gaussians: Vec<[f32; GAUSSIAN_LEN]>,
+    /// Per anchor: the class of its SH semantics at its mean, `argmax_n F_exp[k, n, 0]`
+    /// (only the degree-0 term is non-zero there), ties to the lower class.
+    pub gaussian_classes: Vec<u8>,
     /// Every stage tensor by SPEC name when `keep_stages` (F_img per offset as
     /// `F_img.{offset}`).
     pub stages: BTreeMap<String, HostTensor>,
+}
+
+/// `argmax_n F_exp[k, n * (L+1)^2]` per row k of `F_exp [K, N (L+1)^2]`.
+fn gaussian_classes(f_exp: &HostTensor, classes: usize) -> Vec<u8> {
+    let row = f_exp.shape[1];
+    let per_class = row / classes.max(1);
+    f_exp
+        .as_f32()
+        .chunks_exact(row)
+        .map(|r| {
+            let mut best = 0;
+            for n in 1..classes {
+                if r[n * per_class] > r[best * per_class] {
+                    best = n;
+                }
+            }
+            best as u8
+        })
+        .collect()
 }
 
 /// Completes frames with one model on one backend.
@@ -170,11 +192,18 @@ impl Engine {
         )?;
         let stages = std::mem::take(&mut b.stages);
         let mut outputs = Vec::new();
+        // F_exp ([K, N (L+1)^2], small) gives each Gaussian's class for the viewer.
+        let f_exp = stages
+            .iter()
+            .find(|(n, _)| n == "F_exp")
+            .map(|(_, v)| *v)
+            .expect("the head records F_exp");
         for (name, v) in [
             ("labels", labels),
             ("fov_mask", fov),
             ("P_anc", p_anc),
             ("gaussians", gaussians),
+            ("F_exp", f_exp),
         ] {
             g.output(v);
             outputs.push(name.to_string());
@@ -297,6 +326,7 @@ impl Engine {
                 .chunks_exact(GAUSSIAN_LEN)
                 .map(|c| c.try_into().expect("11 values"))
                 .collect(),
+            gaussian_classes: gaussian_classes(&outs[4], self.config.classes),
             stages,
         };
         if self.options.keep_stages {

@@ -1,3 +1,10 @@
-//! Looking at results: 2D pictures of class grids (bird's-eye, height slices).
+//! Looking at results: the 3D renderer (voxels, anchors, Gaussians, camera frustum) of
+//! `sphere render` and `sphere view`, and 2D pictures (bird's-eye, height slices, the
+//! prediction projected onto the camera image).
 
 pub mod bev;
+pub mod camera;
+pub mod frame;
+pub mod project;
+pub mod render;
+pub mod scene;

@@ -1,0 +1,172 @@
+//! One frame as the viewer sees it: prediction and ground truth on the 256 x 256 x 32
+//! grid, the camera image and calibration, and — when the model ran here — the FOV
+//! mask, anchors and Gaussians.
+
+use std::path::{Path, PathBuf};
+
+use glam::{Quat, Vec3};
+
+use super::scene::Ellipsoid;
+use crate::complete::job::JobFrame;
+use crate::complete::load::FrameLoader;
+use crate::complete::to_submission_grid;
+use crate::data::calib::{Calib, Mat4};
+use crate::data::image::{read_rgb, RgbImage};
+use crate::data::labelmap::LabelMap;
+use crate::data::layout::Sequence;
+use crate::data::voxels::{read_completion_target, read_voxel_labels};
+use crate::data::VoxelGrid;
+use crate::model::config::ORIGIN;
+use crate::model::{Engine, Prediction};
+
+/// Where a frame's prediction comes from.
+#[derive(Clone, Debug)]
+pub enum PredictionSource {
+    /// A `.label` file of raw ids, or the output root of `sphere complete`
+    /// (`DIR/sequences/SS/predictions/NNNNNN.label`).
+    Path(PathBuf),
+    /// Run the engine on the frame.
+    Model,
+    /// No prediction (ground truth only).
+    None,
+}
+
+/// What the model adds besides labels.
+#[derive(Clone, Debug, Default)]
+pub struct ModelExtras {
+    /// The feature grid (anchors and FOV live there).
+    pub feature: Option<VoxelGrid>,
+    /// FOV mask on the feature grid.
+    pub fov: Vec<u8>,
+    /// Anchor flat indices (feature grid) by descending similarity.
+    pub anchors: Vec<u32>,
+    pub gaussians: Vec<Ellipsoid>,
+}
+
+/// A frame ready to draw.
+#[derive(Clone, Debug)]
+pub struct ViewerFrame {
+    pub sequence: String,
+    pub frame: u32,
+    pub grid: VoxelGrid,
+    pub pred: Option<Vec<u8>>,
+    pub gt: Option<Vec<u8>>,
+    pub image: Option<RgbImage>,
+    pub calib: Option<(Calib, Mat4)>,
+    pub extras: ModelExtras,
+}
+
+fn err(path: &Path, e: impl std::fmt::Display) -> String {
+    format!("{}: {e}", path.display())
+}
+
+impl ViewerFrame {
+    /// Loads frame `frame` of sequence `seq` under `root` (the image, calib and ground
+    /// truth where present) with its prediction from `source`.
+    pub fn load(
+        root: &Path,
+        seq: &str,
+        frame: u32,
+        source: &PredictionSource,
+        engine: Option<&mut Engine>,
+        map: &'static LabelMap,
+    ) -> Result<Self, String> {
+        let grid = VoxelGrid::SEMANTIC_KITTI;
+        let s = Sequence::new(root, seq);
+        let image_path = s.image(frame);
+        let image = image_path
+            .exists()
+            .then(|| read_rgb(&image_path))
+            .transpose()
+            .map_err(|e| e.to_string())?;
+        let calib = match Calib::read(&s.calib()) {
+            Ok(c) => c.tr().ok().map(|tr| (c, tr)),
+            Err(_) => None,
+        };
+        let gt_path = s.voxels(frame, "label");
+        let gt = gt_path
+            .exists()
+            .then(|| read_completion_target(&gt_path, &grid, map))
+            .transpose()
+            .map_err(|e| e.to_string())?;
+        let mut extras = ModelExtras::default();
+        let pred = match source {
+            PredictionSource::None => None,
+            PredictionSource::Path(p) => {
+                let file = if p.is_dir() {
+                    Sequence::new(p, seq).prediction(frame)
+                } else {
+                    p.clone()
+                };
+                let raw = read_voxel_labels(&file, &grid).map_err(|e| e.to_string())?;
+                Some(map.to_classes(&raw, &file).map_err(|e| e.to_string())?)
+            }
+            PredictionSource::Model => {
+                let engine = engine.ok_or("no model to run")?;
+                let mut loader = FrameLoader::new(
+                    root,
+                    &engine.config,
+                    crate::complete::load::DepthSource::Root(root.to_path_buf()),
+                );
+                let input = loader
+                    .load(&JobFrame {
+                        sequence: seq.to_string(),
+                        frame,
+                    })
+                    .map_err(|e| e.to_string())?;
+                let p = engine.run(&input).map_err(|e| e.to_string())?;
+                extras = model_extras(engine, &p);
+                Some(
+                    to_submission_grid(&p.labels, engine.config.output_grid, grid.dims)
+                        .map_err(|e| err(&image_path, e))?,
+                )
+            }
+        };
+        if pred.is_none() && gt.is_none() {
+            return Err(format!(
+                "sequence {seq} frame {frame}: neither a prediction nor ground truth ({})",
+                gt_path.display()
+            ));
+        }
+        Ok(Self {
+            sequence: seq.to_string(),
+            frame,
+            grid,
+            pred,
+            gt,
+            image,
+            calib,
+            extras,
+        })
+    }
+}
+
+/// FOV, anchors and Gaussians (in metres) of a prediction.
+pub fn model_extras(engine: &Engine, p: &Prediction) -> ModelExtras {
+    let cfg = &engine.config;
+    let vs = cfg.feature_voxel_size();
+    let feature = VoxelGrid {
+        dims: cfg.feature_grid,
+        voxel_size: vs,
+        origin: ORIGIN,
+    };
+    let origin = Vec3::from_array(ORIGIN);
+    let gaussians = p
+        .gaussians
+        .iter()
+        .zip(&p.gaussian_classes)
+        .map(|(g, &class)| Ellipsoid {
+            mean: origin + Vec3::new(g[0], g[1], g[2]) * vs,
+            sigma: Vec3::new(g[3], g[4], g[5]) * vs,
+            rotation: Quat::from_xyzw(g[7], g[8], g[9], g[6]).normalize(),
+            opacity: g[10],
+            class,
+        })
+        .collect();
+    ModelExtras {
+        feature: Some(feature),
+        fov: p.fov_mask.clone(),
+        anchors: p.anchors.clone(),
+        gaussians,
+    }
+}
