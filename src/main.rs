@@ -32,6 +32,8 @@ enum Command {
     Stereo(cli::stereo::StereoArgs),
     /// Draw a frame offscreen: 3D voxels (+ anchors, Gaussians), bird's-eye, slice, image.
     Render(cli::render::RenderArgs),
+    /// The interactive viewer: 3D voxels, overlays, image projection, frame stepping.
+    View(cli::view::ViewArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -45,5 +47,6 @@ fn main() -> anyhow::Result<()> {
         Command::Eval(args) => cli::eval::run(args),
         Command::Stereo(args) => cli::stereo::run(args),
         Command::Render(args) => cli::render::run(args),
+        Command::View(args) => cli::view::run(args),
     }
 }

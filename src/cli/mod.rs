@@ -8,3 +8,4 @@ pub mod export;
 pub mod info;
 pub mod render;
 pub mod stereo;
+pub mod view;
