@@ -113,7 +113,7 @@ pub struct RenderArgs {
     /// Ellipsoid size in standard deviations.
     #[arg(long, default_value_t = 1.0)]
     pub sigma: f32,
-    /// Draw the anchors (coloured by similarity rank, red = highest).
+    /// Draw the anchors (coloured by similarity score, blue lowest to red highest).
     #[arg(long)]
     pub anchors: bool,
     /// Dim the voxels outside the camera's view.

@@ -294,7 +294,10 @@ impl App {
             ui.label("red: false positive, blue: false negative, yellow: wrong class");
         }
         ui.label("overlays");
-        ui.checkbox(&mut self.overlays.anchors, "anchors (red = most similar)");
+        ui.checkbox(
+            &mut self.overlays.anchors,
+            "anchors (blue to red: similarity)",
+        );
         ui.horizontal(|ui| {
             ui.checkbox(&mut self.overlays.gaussians, "Gaussians");
             ui.selectable_value(&mut self.overlays.sigma, 1.0, "1σ");

@@ -58,6 +58,8 @@ pub struct Prediction {
     pub fov_mask: Vec<u8>,
     /// Anchor flat indices (feature grid), by descending similarity.
     pub anchors: Vec<u32>,
+    /// The similarity score `M_sim` of each anchor.
+    pub anchor_scores: Vec<f32>,
     /// Per anchor: mean (3, feature voxel units), scale (3), rotation (w, x, y, z),
     /// opacity.
     pub gaussians: Vec<[f32; GAUSSIAN_LEN]>,
@@ -192,7 +194,8 @@ impl Engine {
         )?;
         let stages = std::mem::take(&mut b.stages);
         let mut outputs = Vec::new();
-        // F_exp ([K, N (L+1)^2], small) gives each Gaussian's class for the viewer.
+        // F_exp ([K, N (L+1)^2], small) gives each Gaussian's class and M_sim (one value
+        // a feature voxel) each anchor's score, for the viewer.
         let f_exp = stages
             .iter()
             .find(|(n, _)| n == "F_exp")
@@ -204,6 +207,7 @@ impl Engine {
             ("P_anc", p_anc),
             ("gaussians", gaussians),
             ("F_exp", f_exp),
+            ("M_sim", m_sim),
         ] {
             g.output(v);
             outputs.push(name.to_string());
@@ -321,6 +325,11 @@ impl Engine {
             labels: to_u8(&outs[0]),
             fov_mask: to_u8(&outs[1]),
             anchors: outs[2].as_u32().to_vec(),
+            anchor_scores: outs[2]
+                .as_u32()
+                .iter()
+                .map(|&i| outs[5].as_f32().get(i as usize).copied().unwrap_or(0.0))
+                .collect(),
             gaussians: outs[3]
                 .as_f32()
                 .chunks_exact(GAUSSIAN_LEN)

@@ -38,8 +38,9 @@ pub struct ModelExtras {
     pub feature: Option<VoxelGrid>,
     /// FOV mask on the feature grid.
     pub fov: Vec<u8>,
-    /// Anchor flat indices (feature grid) by descending similarity.
+    /// Anchor flat indices (feature grid) by descending similarity, and their scores.
     pub anchors: Vec<u32>,
+    pub anchor_scores: Vec<f32>,
     pub gaussians: Vec<Ellipsoid>,
 }
 
@@ -167,6 +168,7 @@ pub fn model_extras(engine: &Engine, p: &Prediction) -> ModelExtras {
         feature: Some(feature),
         fov: p.fov_mask.clone(),
         anchors: p.anchors.clone(),
+        anchor_scores: p.anchor_scores.clone(),
         gaussians,
     }
 }

@@ -341,10 +341,11 @@ pub fn frame_layers(
     let mut cubes = voxel_instances(&f.grid, f.pred.as_deref(), f.gt.as_deref(), fov, map, style);
     if overlays.anchors {
         if let Some(feature) = &f.extras.feature {
-            // Anchors come by descending similarity: colour by rank.
-            let n = f.extras.anchors.len();
-            let scores: Vec<f32> = (0..n).map(|k| (n - k) as f32).collect();
-            cubes.extend(anchor_instances(feature, &f.extras.anchors, &scores));
+            cubes.extend(anchor_instances(
+                feature,
+                &f.extras.anchors,
+                &f.extras.anchor_scores,
+            ));
         }
     }
     if overlays.frustum {
