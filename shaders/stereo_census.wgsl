@@ -9,10 +9,9 @@ struct Params { w: u32, h: u32 }
 @group(0) @binding(1) var<storage, read> img: array<u32>;
 @group(0) @binding(2) var<storage, read_write> census: array<u32>;
 
-fn gray(p: u32) -> u32 {
-    return (77u * (p & 255u) + 150u * ((p >> 8u) & 255u) + 29u * ((p >> 16u) & 255u) + 128u) >> 8u;
-}
+#include "stereo_common.wgsl"
 
+// A pixel's luminance, borders clamped (storage arrays cannot be passed to a helper).
 fn at(x: i32, y: i32) -> u32 {
     let cx = u32(clamp(x, 0, i32(params.w) - 1));
     let cy = u32(clamp(y, 0, i32(params.h) - 1));

@@ -1,24 +1,12 @@
 //! `sphere stereo` and `sphere complete --stereo` end to end on the embedded demo
 //! sequence (synthetic pairs with rendered ground-truth depth).
+mod common;
+
 use std::path::Path;
-use std::process::{Command, Output};
 
 use sphere::assets::write_demo_dataset;
 use sphere::data::image::read_depth_png;
 use sphere::data::points::read_points;
-
-fn sphere(args: &[&str]) -> (Output, String) {
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_sphere"));
-    cmd.args(args).env("RUST_BACKTRACE", "0");
-    if std::env::var_os("XDG_RUNTIME_DIR").is_none() {
-        cmd.env("XDG_RUNTIME_DIR", std::env::temp_dir());
-    }
-    let out = cmd.output().unwrap();
-    let text =
-        String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr);
-    println!("{text}");
-    (out, text)
-}
 
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()
@@ -27,7 +15,7 @@ fn s(p: &Path) -> &str {
 #[test]
 fn stereo_writes_depth_disparity_and_points_of_the_demo_pair() {
     let tmp = tempfile::tempdir().unwrap();
-    let (out, text) = sphere(&[
+    let (ok, text) = common::sphere_cmd(&[
         "stereo",
         "--out",
         s(tmp.path()),
@@ -37,7 +25,7 @@ fn stereo_writes_depth_disparity_and_points_of_the_demo_pair() {
         "--write",
         "depth,disparity,points",
     ]);
-    assert!(out.status.success(), "{text}");
+    assert!(ok, "{text}");
     assert!(text.contains("D1 "), "{text}");
     let seq = tmp.path().join("sequences/00");
     let depth = read_depth_png(&seq.join("depth/000000.png")).unwrap();
@@ -69,7 +57,7 @@ fn stereo_names_a_missing_right_image() {
     write_demo_dataset(&root).unwrap();
     let right = root.join("sequences/00/image_3/000001.png");
     std::fs::remove_file(&right).unwrap();
-    let (out, text) = sphere(&[
+    let (ok, text) = common::sphere_cmd(&[
         "stereo",
         "--data",
         s(&root),
@@ -78,11 +66,11 @@ fn stereo_names_a_missing_right_image() {
         "--out",
         s(&tmp.path().join("o")),
     ]);
-    assert!(!out.status.success());
+    assert!(!ok);
     assert!(text.contains("image_3/000001.png"), "{text}");
     // Options are checked before any work.
-    let (out, text) = sphere(&["stereo", "--out", s(tmp.path()), "--paths", "6"]);
-    assert!(!out.status.success());
+    let (ok, text) = common::sphere_cmd(&["stereo", "--out", s(tmp.path()), "--paths", "6"]);
+    assert!(!ok);
     assert!(text.contains("4 or 8 paths"), "{text}");
 }
 
@@ -95,7 +83,7 @@ fn complete_with_stereo_depth_scores_above_the_floor() {
     let root = tmp.path().join("data");
     write_demo_dataset(&root).unwrap();
     let out_dir = tmp.path().join("out");
-    let (out, text) = sphere(&[
+    let (ok, text) = common::sphere_cmd(&[
         "complete",
         "--data",
         s(&root),
@@ -106,7 +94,7 @@ fn complete_with_stereo_depth_scores_above_the_floor() {
         "--stereo",
         "--eval",
     ]);
-    assert!(out.status.success(), "{text}");
+    assert!(ok, "{text}");
     assert!(
         text.contains("8 paths"),
         "the points settings apply: {text}"

@@ -3,7 +3,6 @@
 mod common;
 
 use std::collections::HashMap;
-use std::process::Command;
 
 use glam::{Quat, Vec3};
 use sphere::data::image::{read_rgb, RgbImage};
@@ -229,25 +228,12 @@ fn side_by_side_shows_both_grids_and_gaussians_take_their_class_colour() {
     }
 }
 
-fn sphere_cmd(args: &[&str]) -> (bool, String) {
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_sphere"));
-    cmd.args(args).env("RUST_BACKTRACE", "0");
-    if std::env::var_os("XDG_RUNTIME_DIR").is_none() {
-        cmd.env("XDG_RUNTIME_DIR", std::env::temp_dir());
-    }
-    let out = cmd.output().unwrap();
-    let text =
-        String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr);
-    println!("{text}");
-    (out.status.success(), text)
-}
-
 #[test]
 fn render_command_draws_the_demo_frame() {
     let tmp = tempfile::tempdir().unwrap();
     let p = |n: &str| tmp.path().join(n).to_str().unwrap().to_string();
     // 3D with the model's Gaussians and anchors.
-    let (ok, text) = sphere_cmd(&[
+    let (ok, text) = common::sphere_cmd(&[
         "render",
         "--out",
         &p("scene.png"),
@@ -265,7 +251,7 @@ fn render_command_draws_the_demo_frame() {
     let bg = share(&shares(&img), BACKGROUND);
     assert!(bg > 0.2 && bg < 0.95, "background share {bg}");
     // Ground truth only, bird's-eye: no model needed.
-    let (ok, text) = sphere_cmd(&[
+    let (ok, text) = common::sphere_cmd(&[
         "render",
         "--out",
         &p("bev.png"),
@@ -283,11 +269,11 @@ fn render_command_draws_the_demo_frame() {
     let colours = shares(&img).len();
     assert!(colours >= 8, "{colours} colours");
     // The prediction over the camera image.
-    let (ok, text) = sphere_cmd(&["render", "--out", &p("image.png"), "--view", "image"]);
+    let (ok, text) = common::sphere_cmd(&["render", "--out", &p("image.png"), "--view", "image"]);
     assert!(ok, "{text}");
     assert_eq!(read_rgb(&tmp.path().join("image.png")).unwrap().width, 1241);
     // Bad options are clear errors.
-    let (ok, text) = sphere_cmd(&[
+    let (ok, text) = common::sphere_cmd(&[
         "render",
         "--out",
         &p("x.png"),

@@ -52,6 +52,10 @@ pub const SOURCES: &[(&str, &str)] = &[
         include_str!("../../shaders/render_mesh.wgsl"),
     ),
     (
+        "stereo_common.wgsl",
+        include_str!("../../shaders/stereo_common.wgsl"),
+    ),
+    (
         "stereo_census.wgsl",
         include_str!("../../shaders/stereo_census.wgsl"),
     ),

@@ -483,12 +483,31 @@ pub fn gray(p: u32) -> u32 {
     (77 * (p & 255) + 150 * ((p >> 8) & 255) + 29 * ((p >> 16) & 255) + 128) >> 8
 }
 
+/// The luminance of an image with clamped (border-replicating) reads.
+struct GrayImage {
+    w: usize,
+    h: usize,
+    g: Vec<u32>,
+}
+
+impl GrayImage {
+    fn new(img: &HostTensor) -> Self {
+        Self {
+            w: img.shape[1],
+            h: img.shape[0],
+            g: img.as_u32().iter().map(|&p| gray(p)).collect(),
+        }
+    }
+    fn at(&self, x: i64, y: i64) -> u32 {
+        let y = y.clamp(0, self.h as i64 - 1) as usize;
+        self.g[y * self.w + x.clamp(0, self.w as i64 - 1) as usize]
+    }
+}
+
 pub fn census_cpu(img: &HostTensor) -> HostTensor {
     let (h, w) = (img.shape[0], img.shape[1]);
-    let g: Vec<u32> = img.as_u32().iter().map(|&p| gray(p)).collect();
-    let at = |x: i64, y: i64| {
-        g[y.clamp(0, h as i64 - 1) as usize * w + x.clamp(0, w as i64 - 1) as usize]
-    };
+    let gi = GrayImage::new(img);
+    let at = |x: i64, y: i64| gi.at(x, y);
     let (rx, ry) = CENSUS_RADIUS;
     let mut out = vec![0u32; h * w * 2];
     for y in 0..h as i64 {
@@ -691,10 +710,8 @@ pub fn lr_check_cpu(left: &HostTensor, right: &HostTensor, max_diff: f32) -> Hos
 
 pub fn texture_cpu(img: &HostTensor, disp: &HostTensor, min_contrast: u32) -> HostTensor {
     let (h, w) = (img.shape[0], img.shape[1]);
-    let g: Vec<u32> = img.as_u32().iter().map(|&p| gray(p)).collect();
-    let at = |x: i64, y: i64| {
-        g[y.clamp(0, h as i64 - 1) as usize * w + x.clamp(0, w as i64 - 1) as usize]
-    };
+    let gi = GrayImage::new(img);
+    let at = |x: i64, y: i64| gi.at(x, y);
     let (rx, ry) = CENSUS_RADIUS;
     let d = disp.as_f32();
     let mut out = d.to_vec();

@@ -92,3 +92,18 @@ pub fn dispatches(ctx: &Arc<GpuContext>, op: Op, inputs: &[HostTensor]) -> usize
         .expect("gpu executor")
         .dispatch_count()
 }
+
+/// Runs the `sphere` binary with `args` (XDG_RUNTIME_DIR set, no backtraces); returns
+/// whether it succeeded and its stdout + stderr, which it also prints.
+pub fn sphere_cmd(args: &[&str]) -> (bool, String) {
+    let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_sphere"));
+    cmd.args(args).env("RUST_BACKTRACE", "0");
+    if std::env::var_os("XDG_RUNTIME_DIR").is_none() {
+        cmd.env("XDG_RUNTIME_DIR", std::env::temp_dir());
+    }
+    let out = cmd.output().expect("run sphere");
+    let text =
+        String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr);
+    println!("{text}");
+    (out.status.success(), text)
+}
