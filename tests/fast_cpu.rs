@@ -1,4 +1,5 @@
 //! The cpu backend's GEMM fast path against the plain references, odd and round shapes.
+mod common;
 
 use std::sync::Arc;
 
@@ -70,39 +71,13 @@ fn matmul_and_linear_fast_path_match_the_reference() {
 
 #[test]
 fn head_fast_path_equals_the_reference_bit_for_bit() {
-    use sphere::ops::head::HeadSplat;
-    let (c, n, k) = (16, 20, 10);
-    let f = random_tensor(&[c, 9, 7, 4], 12);
-    let r = random_values(k * 11, 13);
-    let mut g = Vec::new();
-    for i in 0..k {
-        let q = &r[i * 11 + 6..i * 11 + 10];
-        let norm = q.iter().map(|v| v * v).sum::<f32>().sqrt();
-        g.extend([
-            4.5 + 4.0 * r[i * 11],
-            3.5 + 3.0 * r[i * 11 + 1],
-            2.0 + 1.5 * r[i * 11 + 2],
-        ]);
-        g.extend((3..6).map(|j| 0.6 + 0.4 * r[i * 11 + j]));
-        g.extend(q.iter().map(|v| v / norm));
-        g.push(0.5 + 0.4 * r[i * 11 + 10]);
-    }
-    let gauss = sphere::HostTensor::f32(&[k, 11], g);
-    let f_exp = random_tensor(&[k, n * 4], 14);
-    let head = HeadSplat {
-        upsample: 2,
-        sh_degree: 1,
-        classes: n,
-        norm_weight: random_values(c, 15),
-        norm_bias: random_values(c, 16),
-        eps: 1e-5,
-        linear_weight: Arc::new(random_values(n * c, 17)),
-        linear_bias: random_values(n, 18),
-        with_gaussians: true,
-        keep_logits: true,
+    let (op, ins) = common::head_case(16, 10, [4.0, 3.0, 1.5]);
+    let Op::HeadSplat(head) = op else {
+        unreachable!()
     };
-    let want = head.cpu(&f, &gauss, &f_exp);
-    let got = head.cpu_fast(&f, &gauss, &f_exp);
+    let [f, gauss, f_exp] = [&ins[0], &ins[1], &ins[2]];
+    let want = head.cpu(f, gauss, f_exp);
+    let got = head.cpu_fast(f, gauss, f_exp);
     assert_eq!(got, want);
     let touched = want[3].as_f32().iter().filter(|v| **v != 0.0).count();
     println!("{touched} of {} V_gauss values are non-zero", want[3].len());

@@ -9,12 +9,10 @@ use std::sync::Arc;
 use sphere::backend::Backend;
 use sphere::data::calib::Calib;
 use sphere::data::image::{read_depth_png, read_rgb, RgbImage};
-use sphere::graph::cpu::CpuExecutor;
-use sphere::graph::gpu::GpuExecutor;
 use sphere::ops::stereo::{cost_words, Aggregate, StereoOp, INVALID_COST};
 use sphere::ops::Op;
 use sphere::stereo::{d1_error, Disparity, SgmConfig, StereoGeometry, StereoMatcher};
-use sphere::{DType, GpuContext, Graph, HostTensor};
+use sphere::{DType, GpuContext, HostTensor};
 
 /// A deterministic hash noise, 0..=255.
 fn noise(x: i64, y: i64, seed: u64) -> u8 {
@@ -81,35 +79,19 @@ fn box_scene(width: usize, height: usize, bg: usize, fg: usize) -> (RgbImage, Rg
     (img(left), img(right), truth)
 }
 
-/// Runs a one-node graph of `op` on the GPU (poisoned buffers) and the CPU reference;
-/// returns every output of both.
+/// Runs one stage on the GPU (poisoned buffers) and the CPU reference; returns every
+/// output of both (for the aggregation only the sums: its carry rows are scratch).
 fn run_stage(
     ctx: &Arc<GpuContext>,
     op: StereoOp,
     inputs: &[HostTensor],
 ) -> (Vec<HostTensor>, Vec<HostTensor>) {
-    let mut g = Graph::new();
-    let ids: Vec<_> = inputs
-        .iter()
-        .enumerate()
-        .map(|(i, t)| g.input(&format!("in{i}"), &t.shape, t.dtype()))
-        .collect();
-    let outs = g.node("stage", Op::Stereo(op), &ids).expect("valid stage");
-    // The aggregation's carry rows are scratch: compare the sums only.
     let keep = if matches!(op, StereoOp::Aggregate(_)) {
         1
     } else {
-        outs.len()
+        usize::MAX
     };
-    for &o in &outs[..keep] {
-        g.output(o);
-    }
-    let refs: Vec<_> = ids.iter().copied().zip(inputs.iter()).collect();
-    let mut gpu = GpuExecutor::new(ctx, g.clone()).expect("gpu executor");
-    gpu.set_poison(Some(common::POISON));
-    let got = gpu.run(&refs).expect("gpu run");
-    let want = CpuExecutor::new(g).unwrap().run(&refs).unwrap();
-    (got, want)
+    common::run_node_outputs(ctx, Op::Stereo(op), inputs, keep)
 }
 
 fn assert_same(label: &str, got: &[HostTensor], want: &[HostTensor]) {

@@ -1,7 +1,8 @@
 //! `sphere stereo`: semi-global matching of every image_2 / image_3 pair of a sequence,
 //! written as KITTI depth PNGs, disparity PNGs and/or LiDAR-frame point files, and
 //! scored with KITTI's D1 error against ground-truth depth where the dataset has it.
-use std::path::{Path, PathBuf};
+use std::collections::HashMap;
+use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::Context;
@@ -9,12 +10,13 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 
 use sphere::assets::{write_demo_dataset, DEMO_SEQUENCE};
+use sphere::complete::job::frame_numbers;
 use sphere::complete::load::depth_to_points;
 use sphere::data::calib::Calib;
 use sphere::data::image::{read_depth_png, read_rgb, write_depth_png, write_disparity_png};
 use sphere::data::layout::{frame_name, Sequence};
 use sphere::data::points::write_points;
-use sphere::stereo::{d1_error, disparity_to_depth, SgmConfig, StereoGeometry, StereoMatcher, D1};
+use sphere::stereo::{d1_error, disparity_to_depth, SgmConfig, StereoGeometry, StereoMatchers, D1};
 
 use super::common::BackendArgs;
 
@@ -118,22 +120,6 @@ fn parse_writes(list: &[String]) -> anyhow::Result<Writes> {
     Ok(w)
 }
 
-/// Frame numbers of the `.png` files in `dir`.
-fn png_frames(dir: &Path) -> anyhow::Result<Vec<u32>> {
-    let mut v = Vec::new();
-    for e in std::fs::read_dir(dir).with_context(|| format!("reading {}", dir.display()))? {
-        let name = e?.file_name();
-        let name = name.to_string_lossy();
-        if let Some(stem) = name.strip_suffix(".png") {
-            if let Ok(n) = stem.parse::<u32>() {
-                v.push(n);
-            }
-        }
-    }
-    v.sort_unstable();
-    Ok(v)
-}
-
 pub fn run(args: &StereoArgs) -> anyhow::Result<()> {
     let writes = parse_writes(&args.write)?;
     let (data, sequences) = match &args.data {
@@ -154,10 +140,16 @@ pub fn run(args: &StereoArgs) -> anyhow::Result<()> {
     let cfg = args.sgm.config(SgmConfig::default());
     let backend = args.backend.open()?;
     let mut jobs = Vec::new();
+    // Each sequence's calibration, read (and checked) once, before any work.
+    let mut geometry = HashMap::new();
     for s in &sequences {
         let seq = Sequence::new(&data, s);
+        let calib = Calib::read(&seq.calib())?;
+        let geom = StereoGeometry::from_calib(&calib)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", seq.calib().display()))?;
+        geometry.insert(s.clone(), (calib, geom));
         let frames = if args.frames.is_empty() {
-            png_frames(&seq.dir.join("image_2"))?
+            frame_numbers(&seq.dir.join("image_2"), "png")?
         } else {
             args.frames.clone()
         };
@@ -181,33 +173,21 @@ pub fn run(args: &StereoArgs) -> anyhow::Result<()> {
         )
         .expect("template"),
     );
-    let mut matchers: Vec<StereoMatcher> = Vec::new();
+    let mut matchers = StereoMatchers::new(&backend, &cfg);
     let mut total = D1::default();
     let mut match_seconds = Vec::new();
     for (s, f) in &jobs {
         let seq = Sequence::new(&data, s);
-        let calib = Calib::read(&seq.calib())?;
-        let geom = StereoGeometry::from_calib(&calib)
-            .map_err(|e| anyhow::anyhow!("{}: {e}", seq.calib().display()))?;
+        let (calib, geom) = &geometry[s];
         let name = frame_name(*f);
         let left = read_rgb(&seq.image(*f))?;
-        let right = read_rgb(&seq.dir.join("image_3").join(format!("{name}.png")))?;
-        let m = match matchers
-            .iter()
-            .position(|m| (m.width, m.height) == (left.width, left.height))
-        {
-            Some(i) => &mut matchers[i],
-            None => {
-                matchers.push(StereoMatcher::new(&backend, left.width, left.height, &cfg)?);
-                matchers.last_mut().expect("pushed")
-            }
-        };
+        let right = read_rgb(&seq.right_image(*f))?;
         let t0 = Instant::now();
-        let disp = m
+        let disp = matchers
             .run(&left, &right)
             .with_context(|| format!("sequence {s} frame {name}"))?;
         match_seconds.push(t0.elapsed().as_secs_f64());
-        let depth = disparity_to_depth(&disp, &geom);
+        let depth = disparity_to_depth(&disp, geom);
         let out_seq = Sequence::new(&args.out, s);
         let target = |dir: &str, ext: &str| -> anyhow::Result<PathBuf> {
             let d = out_seq.dir.join(dir);
@@ -229,7 +209,7 @@ pub fn run(args: &StereoArgs) -> anyhow::Result<()> {
             let tr = calib.tr()?;
             write_points(
                 &target("velodyne", "bin")?,
-                &depth_to_points(&depth, &calib, &tr),
+                &depth_to_points(&depth, calib, &tr),
             )?;
         }
         let mut msg = format!(
@@ -237,9 +217,9 @@ pub fn run(args: &StereoArgs) -> anyhow::Result<()> {
             match_seconds.last().unwrap(),
             100.0 * disp.density()
         );
-        let truth_path = seq.dir.join("depth").join(format!("{name}.png"));
+        let truth_path = seq.depth(*f);
         if args.eval && truth_path.exists() {
-            let e = d1_error(&disp, &read_depth_png(&truth_path)?, &geom)
+            let e = d1_error(&disp, &read_depth_png(&truth_path)?, geom)
                 .map_err(|e| anyhow::anyhow!("{}: {e}", truth_path.display()))?;
             msg.push_str(&format!(
                 ", D1 {:.2} % (all {:.2} %)",

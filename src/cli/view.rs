@@ -11,12 +11,12 @@ use std::collections::VecDeque;
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 
-use anyhow::Context;
 use clap::Args;
 use eframe::egui;
 
 use sphere::assets::DEMO_SEQUENCE;
 use sphere::backend::Backend;
+use sphere::complete::job::frame_numbers;
 use sphere::data::image::{write_rgb_png, RgbImage};
 use sphere::data::layout::Sequence;
 use sphere::data::SEMANTIC_KITTI;
@@ -434,14 +434,7 @@ pub fn run(args: &ViewArgs) -> anyhow::Result<()> {
         args.frame.sequence.clone()
     };
     let dir = Sequence::new(&root, &sequence).dir.join("image_2");
-    let mut frames: Vec<u32> = std::fs::read_dir(&dir)
-        .with_context(|| format!("reading {}", dir.display()))?
-        .filter_map(|e| {
-            let name = e.ok()?.file_name().to_string_lossy().to_string();
-            name.strip_suffix(".png")?.parse().ok()
-        })
-        .collect();
-    frames.sort_unstable();
+    let frames = frame_numbers(&dir, "png")?;
     anyhow::ensure!(!frames.is_empty(), "{}: no images", dir.display());
     let index = frames
         .iter()

@@ -31,7 +31,8 @@ pub fn check_sequence_name(name: &str) -> Result<(), String> {
     }
 }
 
-fn frame_numbers(dir: &Path, ext: &str) -> Result<Vec<u32>, DataError> {
+/// Sorted frame numbers of the `NNNNNN.EXT` files in `dir`.
+pub fn frame_numbers(dir: &Path, ext: &str) -> Result<Vec<u32>, DataError> {
     let entries = std::fs::read_dir(dir).map_err(|e| DataError::io(dir, e))?;
     let mut out = Vec::new();
     for entry in entries {

@@ -2,7 +2,6 @@
 //! the config's frame offsets, their projections, and the depth source (points .bin or
 //! a depth PNG back-projected into the LiDAR frame).
 
-use std::collections::hash_map::Entry;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -17,7 +16,7 @@ use crate::data::poses::read_poses;
 use crate::data::DataError;
 use crate::model::frame::{p2, projections, FrameInput, View};
 use crate::model::Config;
-use crate::stereo::{disparity_to_depth, SgmConfig, StereoGeometry, StereoMatcher};
+use crate::stereo::{disparity_to_depth, SgmConfig, StereoGeometry, StereoMatchers};
 
 /// Where depth comes from.
 #[derive(Clone)]
@@ -43,8 +42,8 @@ pub struct FrameLoader {
     config: Config,
     depth: DepthSource,
     sequences: HashMap<String, Arc<SequenceGeometry>>,
-    /// Stereo matchers by image size (sequences differ).
-    matchers: HashMap<(u32, u32), StereoMatcher>,
+    /// The stereo matchers, once `DepthSource::Stereo` needs them.
+    stereo: Option<StereoMatchers>,
 }
 
 impl FrameLoader {
@@ -54,7 +53,7 @@ impl FrameLoader {
             config: config.clone(),
             depth,
             sequences: HashMap::new(),
-            matchers: HashMap::new(),
+            stereo: None,
         }
     }
 
@@ -117,16 +116,15 @@ impl FrameLoader {
                     Some(v) => v.image.clone(),
                     None => read_rgb(&seq.image(f.frame))?,
                 };
-                let (backend, config) = (backend.clone(), *config);
-                Some(self.stereo_points(&seq, f.frame, &g, &left, &backend, &config)?)
+                let matchers = self
+                    .stereo
+                    .get_or_insert_with(|| StereoMatchers::new(backend, config));
+                Some(stereo_points(matchers, &seq, f.frame, &g, &left)?)
             }
             DepthSource::Root(root) => {
                 let s = Sequence::new(root, &f.sequence);
                 let bin = s.velodyne(f.frame);
-                let png = s
-                    .dir
-                    .join("depth")
-                    .join(format!("{}.png", frame_name(f.frame)));
+                let png = s.depth(f.frame);
                 if bin.exists() {
                     Some(read_points(&bin)?.into_iter().collect())
                 } else if png.exists() {
@@ -140,40 +138,26 @@ impl FrameLoader {
     }
 }
 
-impl FrameLoader {
-    /// LiDAR-frame points of the frame's stereo depth (image_2 = `left`, image_3).
-    fn stereo_points(
-        &mut self,
-        seq: &Sequence,
-        frame: u32,
-        g: &SequenceGeometry,
-        left: &RgbImage,
-        backend: &Backend,
-        config: &SgmConfig,
-    ) -> Result<Vec<[f32; 4]>, DataError> {
-        let right_path = seq
-            .dir
-            .join("image_3")
-            .join(format!("{}.png", frame_name(frame)));
-        let right = read_rgb(&right_path)?;
-        let geom = StereoGeometry::from_calib(&g.calib)
-            .map_err(|e| DataError::format(&seq.calib(), e.to_string()))?;
-        let matcher = match self.matchers.entry((left.width, left.height)) {
-            Entry::Occupied(e) => e.into_mut(),
-            Entry::Vacant(e) => e.insert(
-                StereoMatcher::new(backend, left.width, left.height, config)
-                    .map_err(|e| DataError::format(&right_path, format!("stereo matcher: {e}")))?,
-            ),
-        };
-        let disp = matcher
-            .run(left, &right)
-            .map_err(|e| DataError::format(&right_path, format!("stereo matching: {e}")))?;
-        Ok(depth_to_points(
-            &disparity_to_depth(&disp, &geom),
-            &g.calib,
-            &g.tr,
-        ))
-    }
+/// LiDAR-frame points of the frame's stereo depth (image_2 = `left`, image_3).
+fn stereo_points(
+    matchers: &mut StereoMatchers,
+    seq: &Sequence,
+    frame: u32,
+    g: &SequenceGeometry,
+    left: &RgbImage,
+) -> Result<Vec<[f32; 4]>, DataError> {
+    let right_path = seq.right_image(frame);
+    let right = read_rgb(&right_path)?;
+    let geom = StereoGeometry::from_calib(&g.calib)
+        .map_err(|e| DataError::format(&seq.calib(), e.to_string()))?;
+    let disp = matchers
+        .run(left, &right)
+        .map_err(|e| DataError::format(&right_path, format!("stereo matching: {e}")))?;
+    Ok(depth_to_points(
+        &disparity_to_depth(&disp, &geom),
+        &g.calib,
+        &g.tr,
+    ))
 }
 
 /// Back-projects a cam2 depth map (metres, 0 = none) into LiDAR-frame points:

@@ -40,6 +40,16 @@ impl Sequence {
         self.file("image_2", frame, "png")
     }
 
+    /// `image_3/NNNNNN.png`, the right colour image of the stereo pair.
+    pub fn right_image(&self, frame: u32) -> PathBuf {
+        self.file("image_3", frame, "png")
+    }
+
+    /// `depth/NNNNNN.png`, a cam2 depth map (16-bit, metres x 256).
+    pub fn depth(&self, frame: u32) -> PathBuf {
+        self.file("depth", frame, "png")
+    }
+
     /// `velodyne/NNNNNN.bin`.
     pub fn velodyne(&self, frame: u32) -> PathBuf {
         self.file("velodyne", frame, "bin")

@@ -5,6 +5,9 @@
 //! The matcher is a graph of [`StereoOp`] stages, so it runs on either backend and its
 //! volumes split into row bands under the device's binding limit like any tensor.
 
+use std::collections::hash_map::Entry;
+use std::collections::HashMap;
+
 use thiserror::Error;
 
 use crate::backend::Backend;
@@ -207,6 +210,38 @@ impl StereoMatcher {
     /// Planned device bytes of the volumes (None on the cpu backend).
     pub fn device_bytes(&self) -> Option<u64> {
         self.exec.memory().map(|m| m.0)
+    }
+}
+
+/// Matchers of one configuration for every image size met (KITTI sequences differ),
+/// each built on first use.
+pub struct StereoMatchers {
+    backend: Backend,
+    config: SgmConfig,
+    by_size: HashMap<(u32, u32), StereoMatcher>,
+}
+
+impl StereoMatchers {
+    pub fn new(backend: &Backend, config: &SgmConfig) -> Self {
+        Self {
+            backend: backend.clone(),
+            config: *config,
+            by_size: HashMap::new(),
+        }
+    }
+
+    /// The left image's disparity, with the matcher for its size.
+    pub fn run(&mut self, left: &RgbImage, right: &RgbImage) -> Result<Disparity, StereoError> {
+        let m = match self.by_size.entry((left.width, left.height)) {
+            Entry::Occupied(e) => e.into_mut(),
+            Entry::Vacant(e) => e.insert(StereoMatcher::new(
+                &self.backend,
+                left.width,
+                left.height,
+                &self.config,
+            )?),
+        };
+        m.run(left, right)
     }
 }
 

@@ -37,16 +37,19 @@ pub fn small_binding_ctx(bytes: u64) -> Arc<GpuContext> {
     )
 }
 
-/// A graph of the single node `op` on inputs shaped like `inputs`.
-fn one_node_graph(op: Op, inputs: &[HostTensor]) -> (Graph, Vec<sphere::ValueId>) {
+/// A graph of the single node `op` on inputs shaped like `inputs`, its first `keep`
+/// outputs read back (the rest are scratch).
+fn one_node_graph(op: Op, inputs: &[HostTensor], keep: usize) -> (Graph, Vec<sphere::ValueId>) {
     let mut g = Graph::new();
     let ids: Vec<_> = inputs
         .iter()
         .enumerate()
         .map(|(i, t)| g.input(&format!("in{i}"), &t.shape, t.dtype()))
         .collect();
-    let y = g.add("op", op, &ids).expect("valid op");
-    g.output(y);
+    let outs = g.node("op", op, &ids).expect("valid op");
+    for &o in outs.iter().take(keep) {
+        g.output(o);
+    }
     (g, ids)
 }
 
@@ -57,13 +60,8 @@ pub fn run_both_on(
     op: Op,
     inputs: &[HostTensor],
 ) -> (HostTensor, HostTensor) {
-    let (g, ids) = one_node_graph(op, inputs);
-    let refs: Vec<_> = ids.iter().copied().zip(inputs.iter()).collect();
-    let mut gpu = GpuExecutor::new(ctx, g.clone()).expect("gpu executor");
-    gpu.set_poison(Some(POISON));
-    let got = gpu.run(&refs).expect("gpu run").remove(0);
-    let want = CpuExecutor::new(g).unwrap().run(&refs).unwrap().remove(0);
-    (got, want)
+    let (mut got, mut want) = run_node_outputs(ctx, op, inputs, 1);
+    (got.remove(0), want.remove(0))
 }
 
 /// Asserts GPU ~= CPU within `atol + rtol * max|ref|` and prints the error.
@@ -87,7 +85,7 @@ pub fn check(label: &str, op: Op, inputs: &[HostTensor]) -> f32 {
 
 /// Dispatches one run of a one-node graph of `op` records on `ctx`.
 pub fn dispatches(ctx: &Arc<GpuContext>, op: Op, inputs: &[HostTensor]) -> usize {
-    let (g, _) = one_node_graph(op, inputs);
+    let (g, _) = one_node_graph(op, inputs, 1);
     GpuExecutor::new(ctx, g)
         .expect("gpu executor")
         .dispatch_count()
@@ -106,4 +104,60 @@ pub fn sphere_cmd(args: &[&str]) -> (bool, String) {
         String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr);
     println!("{text}");
     (out.status.success(), text)
+}
+
+/// Runs a one-node graph of `op` on the GPU (poisoned buffers) and the CPU reference,
+/// reading back its first `keep` outputs (the rest are scratch); returns (gpu, cpu).
+pub fn run_node_outputs(
+    ctx: &Arc<GpuContext>,
+    op: Op,
+    inputs: &[HostTensor],
+    keep: usize,
+) -> (Vec<HostTensor>, Vec<HostTensor>) {
+    let (g, ids) = one_node_graph(op, inputs, keep);
+    let refs: Vec<_> = ids.iter().copied().zip(inputs.iter()).collect();
+    let mut gpu = GpuExecutor::new(ctx, g.clone()).expect("gpu executor");
+    gpu.set_poison(Some(POISON));
+    let got = gpu.run(&refs).expect("gpu run");
+    let want = CpuExecutor::new(g).unwrap().run(&refs).unwrap();
+    (got, want)
+}
+
+/// A fused head (`sh_degree` 1, 20 classes, `c` channels, x2 upsampling) on a random
+/// `[c, 9, 7, 4]` feature grid with `k` random Gaussians whose means lie within
+/// `spread` voxels of (4.5, 3.5, 2.0); returns the op and its inputs.
+pub fn head_case(c: usize, k: usize, spread: [f32; 3]) -> (Op, Vec<HostTensor>) {
+    use sphere::ops::head::HeadSplat;
+    use sphere::selfcheck::{random_tensor, random_values};
+    let n = 20;
+    let f = random_tensor(&[c, 9, 7, 4], 12);
+    let r = random_values(k * 11, 13);
+    let mut g = Vec::new();
+    for i in 0..k {
+        let q = &r[i * 11 + 6..i * 11 + 10];
+        let norm = q.iter().map(|v| v * v).sum::<f32>().sqrt();
+        g.extend([
+            4.5 + spread[0] * r[i * 11],
+            3.5 + spread[1] * r[i * 11 + 1],
+            2.0 + spread[2] * r[i * 11 + 2],
+        ]);
+        g.extend((3..6).map(|j| 0.6 + 0.4 * r[i * 11 + j]));
+        g.extend(q.iter().map(|v| v / norm));
+        g.push(0.5 + 0.4 * r[i * 11 + 10]);
+    }
+    let gauss = HostTensor::f32(&[k, 11], g);
+    let f_exp = random_tensor(&[k, n * 4], 14);
+    let head = HeadSplat {
+        upsample: 2,
+        sh_degree: 1,
+        classes: n,
+        norm_weight: random_values(c, 15),
+        norm_bias: random_values(c, 16),
+        eps: 1e-5,
+        linear_weight: Arc::new(random_values(n * c, 17)),
+        linear_bias: random_values(n, 18),
+        with_gaussians: true,
+        keep_logits: true,
+    };
+    (Op::HeadSplat(head), vec![f, gauss, f_exp])
 }
