@@ -50,6 +50,9 @@ pub struct GpuOptions {
     /// Refuse graphs whose activations need more bytes than this (default: the
     /// `SPHERE_MAX_DEVICE_BYTES` environment variable, else no cap).
     pub memory_budget: Option<u64>,
+    /// Do not use subgroup operations even where the adapter offers them (also
+    /// `SPHERE_NO_SUBGROUPS=1`); tests use it to check both kernel variants.
+    pub no_subgroups: bool,
 }
 
 /// An open device with what we learned about its adapter.
@@ -151,7 +154,13 @@ impl GpuContext {
     fn open(adapter: wgpu::Adapter, options: &GpuOptions) -> Result<Self, GpuError> {
         let info = adapter.get_info();
         let offered = adapter.features();
-        let wanted = wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::SHADER_F16;
+        let mut wanted = wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::SHADER_F16;
+        // The subgroup kernels broadcast from lanes 0..7: they need subgroups of 8+.
+        let no_subgroups =
+            options.no_subgroups || std::env::var("SPHERE_NO_SUBGROUPS").is_ok_and(|v| v == "1");
+        if !no_subgroups && info.subgroup_min_size >= 8 {
+            wanted |= wgpu::Features::SUBGROUP;
+        }
         let features = offered & wanted;
         let mut limits = adapter.limits();
         if let Some(cap) = options.max_storage_binding {
@@ -234,6 +243,13 @@ impl GpuContext {
     /// Largest byte size one storage binding may have on this device.
     pub fn max_binding(&self) -> u64 {
         self.limits.max_storage_buffer_binding_size
+    }
+
+    /// What the kernels may rely on beyond baseline WebGPU.
+    pub fn caps(&self) -> crate::ops::launch::DeviceCaps {
+        crate::ops::launch::DeviceCaps {
+            subgroups: self.features.contains(wgpu::Features::SUBGROUP),
+        }
     }
 
     /// Whether per-node GPU times can be measured.

@@ -183,7 +183,7 @@ impl GpuExecutor {
             let outs: Vec<TensorDesc> = node.outputs.iter().map(|v| descs[v.0].clone()).collect();
             let launches = node
                 .op
-                .launches(&ins, &outs)
+                .launches(&ins, &outs, ctx.caps())
                 .map_err(|source| GraphError::Op {
                     node: node.name.clone(),
                     source,

@@ -12,7 +12,7 @@
 
 use std::sync::Arc;
 
-use super::launch::{Bind, Launch, TensorDesc};
+use super::launch::{Bind, DeviceCaps, Launch, TensorDesc};
 use super::{op_err, OpError};
 use crate::tensor::HostTensor;
 
@@ -213,15 +213,17 @@ impl Conv {
             .threads(g.oc.div_ceil(4) as u64 * (npos / 4) as u64)
     }
 
-    /// Weights of input channels `ics` and output channels `ocs` as `[IC, kd, kh, kw, OC4]`.
+    /// Weights of input channels `ics` and output channels `ocs` as `[IC, kd, kh, kw, OCn]`,
+    /// output channels padded with zeros to a multiple of `block`.
     fn pack_weights(
         &self,
         g: &Geom,
         ics: std::ops::Range<usize>,
         ocs: std::ops::Range<usize>,
+        block: usize,
     ) -> Vec<f32> {
         let taps = g.k[0] * g.k[1] * g.k[2];
-        let oc4 = ocs.len().div_ceil(4) * 4;
+        let oc4 = ocs.len().div_ceil(block) * block;
         let w = self.weight.as_f32();
         let mut packed = vec![0.0f32; ics.len() * taps * oc4];
         for (li, ic) in ics.clone().enumerate() {
@@ -234,16 +236,24 @@ impl Conv {
         packed
     }
 
-    pub fn launches(&self, x: &TensorDesc, y: &TensorDesc) -> Result<Vec<Launch>, OpError> {
+    pub fn launches(
+        &self,
+        x: &TensorDesc,
+        y: &TensorDesc,
+        caps: DeviceCaps,
+    ) -> Result<Vec<Launch>, OpError> {
         let g = self.geom(&x.shape)?;
         let npos = g.o[0] * g.o[1] * g.o[2];
         let pointwise = g.k == [1, 1, 1] && g.s == [1, 1, 1] && g.p == [0, 0, 0];
         if pointwise && x.is_single() && y.is_single() && g.ic % 4 == 0 && npos % 4 == 0 {
             return Ok(vec![self.pointwise_launch(&g, npos)]);
         }
+        // conv_tiled.wgsl: blocks of 8 output channels, weights shared by subgroup.
+        let tiled = caps.subgroups;
+        let block = if tiled { 8 } else { 4 };
         let mut out = Vec::new();
         for (po, ocs) in y.parts.iter().enumerate() {
-            let oc4 = ocs.len().div_ceil(4) * 4;
+            let oc4 = ocs.len().div_ceil(block) * block;
             let mut bias = vec![0.0f32; oc4];
             if let Some(b) = &self.bias {
                 bias[..ocs.len()].copy_from_slice(&b[ocs.clone()]);
@@ -252,7 +262,7 @@ impl Conv {
             let n_in = x.parts.len();
             for (pi, ics) in x.parts.iter().enumerate() {
                 let last = pi + 1 == n_in;
-                let params = [
+                let mut params = vec![
                     ics.len() as u32,
                     g.i[0] as u32,
                     g.i[1] as u32,
@@ -271,21 +281,33 @@ impl Conv {
                     g.p[1] as u32,
                     g.p[2] as u32,
                     oc4 as u32,
+                ];
+                // Threads per channel block, whole workgroups (conv_tiled.wgsl).
+                let per_block = (g.o[0] * g.o[1] * g.o[2].div_ceil(4))
+                    .next_multiple_of(super::launch::WORKGROUP_SIZE as usize);
+                if tiled {
+                    params.push(per_block as u32);
+                }
+                params.extend([
                     (pi > 0) as u32,                // accumulate onto the output
                     last as u32,                    // apply the epilogue
                     (last && self.relu) as u32,     // relu
                     (last && self.residual) as u32, // residual
-                ];
-                let packed = self.pack_weights(&g, ics.clone(), ocs.clone());
+                ]);
+                let packed = self.pack_weights(&g, ics.clone(), ocs.clone(), block);
                 let residual = if self.residual {
                     Bind::Input { input: 1, part: po }
                 } else {
                     Bind::Const(Arc::new(vec![0u8; 16]))
                 };
-                let threads =
-                    (oc4 / 4) as u64 * (g.o[0] * g.o[1]) as u64 * g.o[2].div_ceil(4) as u64;
+                let (shader, threads) = if tiled {
+                    ("conv_tiled.wgsl", (oc4 / 8 * per_block) as u64)
+                } else {
+                    let per_block = (g.o[0] * g.o[1] * g.o[2].div_ceil(4)) as u64;
+                    ("conv.wgsl", (oc4 / 4) as u64 * per_block)
+                };
                 out.push(
-                    Launch::new("conv.wgsl", "main", &params)
+                    Launch::new(shader, "main", &params)
                         .bind(Bind::Input { input: 0, part: pi })
                         .bind(Bind::Const(Arc::new(
                             bytemuck::cast_slice(&packed).to_vec(),

@@ -12,6 +12,13 @@ use crate::tensor::DType;
 /// Threads per workgroup of every kernel (`WG` in shaders/common.wgsl).
 pub const WORKGROUP_SIZE: u32 = 64;
 
+/// Device capabilities that select between kernel variants.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct DeviceCaps {
+    /// Subgroup operations on subgroups of at least 8 invocations.
+    pub subgroups: bool,
+}
+
 /// A tensor as the executor stores it: a shape, a dtype and its parts. A tensor whose
 /// bytes exceed the device's largest storage binding is stored as several buffers,
 /// each holding a contiguous range of its first axis (rows).

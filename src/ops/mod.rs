@@ -22,7 +22,7 @@ pub mod upsample;
 use thiserror::Error;
 
 use crate::tensor::{DType, HostTensor};
-pub use launch::{Bind, Launch, TensorDesc};
+pub use launch::{Bind, DeviceCaps, Launch, TensorDesc};
 
 /// An operator's shape, dtype or size error.
 #[derive(Debug, Error, Clone, PartialEq)]
@@ -325,6 +325,7 @@ impl Op {
         &self,
         ins: &[TensorDesc],
         outs: &[TensorDesc],
+        caps: DeviceCaps,
     ) -> Result<Vec<Launch>, OpError> {
         let partwise = matches!(self, Op::Unary(_) | Op::Binary(_) | Op::ChannelAffine(_));
         // Stereo stages check their own tensors: their volumes split into row bands.
@@ -350,7 +351,7 @@ impl Op {
             Op::ChannelAffine(a) => Ok(a.launches(&ins[0])),
             Op::MatMul => matmul::matmul_launches(&ins[0], &ins[1], &outs[0]),
             Op::Linear(l) => Ok(l.launches(&ins[0], &outs[0])),
-            Op::Conv(c) => c.launches(&ins[0], &outs[0]),
+            Op::Conv(c) => c.launches(&ins[0], &outs[0], caps),
             Op::MaxPool2d(p) => Ok(vec![p.launch(&ins[0].shape, &outs[0].shape)]),
             Op::MaxAxis { axis } => Ok(vec![pool::max_axis_launch(&ins[0].shape, *axis)]),
             Op::Upsample3d { factor } => Ok(vec![upsample::launch(&ins[0].shape, *factor)]),
