@@ -16,6 +16,12 @@ use super::launch::{Bind, DeviceCaps, Launch, TensorDesc};
 use super::{op_err, OpError};
 use crate::tensor::HostTensor;
 
+/// Output channels per launch of conv_tiled.wgsl (its 16 accumulator rows).
+const TILE_OC: usize = 16;
+/// Floats in conv_tiled.wgsl's uniform weight array (64 KiB, WebGPU's minimum
+/// uniform binding limit).
+const TILE_WEIGHTS: usize = 16384;
+
 #[derive(Clone, Debug)]
 pub struct Conv {
     /// `[OC, IC, kh, kw]` (2D) or `[OC, IC, kd, kh, kw]` (3D), PyTorch layout.
@@ -236,6 +242,93 @@ impl Conv {
         packed
     }
 
+    /// conv_tiled.wgsl: one launch per (output part, block of TILE_OC output channels,
+    /// chunk of input channels whose weights fit the kernel's uniform array).
+    fn tiled_launches(&self, g: &Geom, x: &TensorDesc, y: &TensorDesc) -> Vec<Launch> {
+        let taps = g.k[0] * g.k[1] * g.k[2];
+        let chunk = TILE_WEIGHTS / (TILE_OC * taps);
+        let w = self.weight.as_f32();
+        let positions = g.o[0] * g.o[1] * g.o[2].div_ceil(4);
+        let residual_bind = |po: usize| {
+            if self.residual {
+                Bind::Input { input: 1, part: po }
+            } else {
+                Bind::Const(Arc::new(vec![0u8; 16]))
+            }
+        };
+        let mut out = Vec::new();
+        for (po, ocs) in y.parts.iter().enumerate() {
+            let mut bias = vec![0.0f32; ocs.len().div_ceil(4) * 4];
+            if let Some(b) = &self.bias {
+                bias[..ocs.len()].copy_from_slice(&b[ocs.clone()]);
+            }
+            let bias = Bind::Const(Arc::new(bytemuck::cast_slice(&bias).to_vec()));
+            for oc0 in (0..ocs.len()).step_by(TILE_OC) {
+                let n_oc = TILE_OC.min(ocs.len() - oc0);
+                let n_parts = x.parts.len();
+                for (pi, ics) in x.parts.iter().enumerate() {
+                    for ic0 in (0..ics.len()).step_by(chunk) {
+                        let n_ic = chunk.min(ics.len() - ic0);
+                        let first = pi == 0 && ic0 == 0;
+                        let last = pi + 1 == n_parts && ic0 + n_ic == ics.len();
+                        // [chunk IC, kd, kh, kw, TILE_OC], zero-padded to the array size.
+                        let mut packed = vec![0.0f32; TILE_WEIGHTS];
+                        for li in 0..n_ic {
+                            let ic = ics.start + ic0 + li;
+                            for t in 0..taps {
+                                for lo in 0..n_oc {
+                                    let oc = ocs.start + oc0 + lo;
+                                    packed[(li * taps + t) * TILE_OC + lo] =
+                                        w[(oc * g.ic + ic) * taps + t];
+                                }
+                            }
+                        }
+                        let params = [
+                            n_ic as u32,
+                            g.i[0] as u32,
+                            g.i[1] as u32,
+                            g.i[2] as u32,
+                            ocs.len() as u32,
+                            g.o[0] as u32,
+                            g.o[1] as u32,
+                            g.o[2] as u32,
+                            g.k[0] as u32,
+                            g.k[1] as u32,
+                            g.k[2] as u32,
+                            g.s[0] as u32,
+                            g.s[1] as u32,
+                            g.s[2] as u32,
+                            g.p[0] as u32,
+                            g.p[1] as u32,
+                            g.p[2] as u32,
+                            oc0 as u32,
+                            ic0 as u32,
+                            !first as u32,
+                            last as u32,
+                            (last && self.relu) as u32,
+                            (last && self.residual) as u32,
+                        ];
+                        out.push(
+                            Launch::new("conv_tiled.wgsl", "main", &params)
+                                .bind(Bind::Input { input: 0, part: pi })
+                                .bind(Bind::Const(Arc::new(
+                                    bytemuck::cast_slice(&packed).to_vec(),
+                                )))
+                                .bind(bias.clone())
+                                .bind(residual_bind(po))
+                                .bind(Bind::Output {
+                                    output: 0,
+                                    part: po,
+                                })
+                                .threads(positions as u64),
+                        );
+                    }
+                }
+            }
+        }
+        out
+    }
+
     pub fn launches(
         &self,
         x: &TensorDesc,
@@ -248,9 +341,10 @@ impl Conv {
         if pointwise && x.is_single() && y.is_single() && g.ic % 4 == 0 && npos % 4 == 0 {
             return Ok(vec![self.pointwise_launch(&g, npos)]);
         }
-        // conv_tiled.wgsl: blocks of 8 output channels, weights shared by subgroup.
-        let tiled = caps.subgroups;
-        let block = if tiled { 8 } else { 4 };
+        if caps.subgroups && TILE_OC * g.k.iter().product::<usize>() <= TILE_WEIGHTS {
+            return Ok(self.tiled_launches(&g, x, y));
+        }
+        let (tiled, block) = (false, 4);
         let mut out = Vec::new();
         for (po, ocs) in y.parts.iter().enumerate() {
             let oc4 = ocs.len().div_ceil(block) * block;
