@@ -29,99 +29,86 @@ struct Params {
 @group(0) @binding(3) var<storage, read> bias: array<f32>;
 @group(0) @binding(4) var<storage, read> res: array<f32>;
 @group(0) @binding(5) var<storage, read_write> y: array<f32>;
+// The input again, as vec4s, for rows that start on a multiple of 4 (ALIGNED).
+@group(0) @binding(6) var<storage, read> x4: array<vec4<f32>>;
 
-@compute @workgroup_size(WG)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32,
-        @builtin(subgroup_invocation_id) lane: u32) {
-    let t = thread_index(wid, nwg, lid);
+// main_k3s1: input rows start on multiples of 4, padding 1 and output width = input
+// width, so a thread's 4 central inputs are one aligned vec4.
+override ALIGNED: bool = false;
+
+// The 16 accumulator rows (output channels) x 4 columns (outputs along the last axis),
+// a struct passed by value so that it stays in registers.
+struct Acc { a0: vec4<f32>, a1: vec4<f32>, a2: vec4<f32>, a3: vec4<f32>, a4: vec4<f32>, a5: vec4<f32>, a6: vec4<f32>, a7: vec4<f32>, a8: vec4<f32>, a9: vec4<f32>, a10: vec4<f32>, a11: vec4<f32>, a12: vec4<f32>, a13: vec4<f32>, a14: vec4<f32>, a15: vec4<f32> }
+
+// One kernel tap: acc.a[o] += w[o] * xv, the 16 weights taken from lanes 0..7 of wl / wh.
+fn tap(acc_in: Acc, xv: vec4<f32>, wl: f32, wh: f32) -> Acc {
+    var acc = acc_in;
+    acc.a0 += subgroupBroadcast(wl, 0u) * xv;
+    acc.a1 += subgroupBroadcast(wl, 1u) * xv;
+    acc.a2 += subgroupBroadcast(wl, 2u) * xv;
+    acc.a3 += subgroupBroadcast(wl, 3u) * xv;
+    acc.a4 += subgroupBroadcast(wl, 4u) * xv;
+    acc.a5 += subgroupBroadcast(wl, 5u) * xv;
+    acc.a6 += subgroupBroadcast(wl, 6u) * xv;
+    acc.a7 += subgroupBroadcast(wl, 7u) * xv;
+    acc.a8 += subgroupBroadcast(wh, 0u) * xv;
+    acc.a9 += subgroupBroadcast(wh, 1u) * xv;
+    acc.a10 += subgroupBroadcast(wh, 2u) * xv;
+    acc.a11 += subgroupBroadcast(wh, 3u) * xv;
+    acc.a12 += subgroupBroadcast(wh, 4u) * xv;
+    acc.a13 += subgroupBroadcast(wh, 5u) * xv;
+    acc.a14 += subgroupBroadcast(wh, 6u) * xv;
+    acc.a15 += subgroupBroadcast(wh, 7u) * xv;
+    return acc;
+}
+
+// This lane's weights of tap `i` of the chunk: channel lane%8 (wl) and 8 + lane%8 (wh).
+fn weights(i: u32, lane: u32) -> vec2<f32> {
+    let wi = i * 16u + (lane & 7u);
+    return vec2<f32>(w[wi >> 2u][wi & 3u], w[(wi >> 2u) + 2u][wi & 3u]);
+}
+
+// A thread's output position: channel-block-relative, clamped for lanes past the end.
+struct Pos { live: bool, x0: u32, oy: u32, oz: u32 }
+
+fn position(t: u32) -> Pos {
     let owb = (params.ow + 3u) / 4u;
     let n_pos = params.od * params.oh * owb;
-    // Whole workgroups past the positions leave (uniform over the workgroup).
-    if (t >= (n_pos + WG - 1u) / WG * WG) { return; }
-    // Threads past the last output position still run the loop (their lanes supply
-    // weights to the others) on a clamped position and store nothing.
-    let s_raw = t;
-    let live = s_raw < n_pos;
-    var r = min(s_raw, n_pos - 1u);
+    var r = min(t, n_pos - 1u);
     let xb = r % owb;
     r = r / owb;
-    let oy = r % params.oh;
-    let oz = r / params.oh;
-    let x0 = xb * 4u;
+    return Pos(t < n_pos, xb * 4u, r % params.oh, r / params.oh);
+}
 
-    let ix0 = vec4<i32>(vec4<u32>(x0, x0 + 1u, x0 + 2u, x0 + 3u) * params.sw) - i32(params.pw);
-    let iw = i32(params.iw);
-    let my_oc = lane & 7u;
+// Start of input row (ci, iz, iy) clamped into the tensor, and whether it is inside.
+// No early `continue` on padding rows: every lane must reach the broadcasts; padding
+// rows read a real row and are masked to zero.
+fn input_row(ci: u32, iz: i32, iy: i32) -> vec2<u32> {
+    let inside = iz >= 0 && iz < i32(params.id) && iy >= 0 && iy < i32(params.ih);
+    let row = (((params.ic0 + ci) * params.id + u32(clamp(iz, 0, i32(params.id) - 1))) * params.ih
+               + u32(clamp(iy, 0, i32(params.ih) - 1))) * params.iw;
+    return vec2<u32>(row, u32(inside));
+}
 
-    var a0 = vec4<f32>(0.0);
-    var a1 = vec4<f32>(0.0);
-    var a2 = vec4<f32>(0.0);
-    var a3 = vec4<f32>(0.0);
-    var a4 = vec4<f32>(0.0);
-    var a5 = vec4<f32>(0.0);
-    var a6 = vec4<f32>(0.0);
-    var a7 = vec4<f32>(0.0);
-    var a8 = vec4<f32>(0.0);
-    var a9 = vec4<f32>(0.0);
-    var a10 = vec4<f32>(0.0);
-    var a11 = vec4<f32>(0.0);
-    var a12 = vec4<f32>(0.0);
-    var a13 = vec4<f32>(0.0);
-    var a14 = vec4<f32>(0.0);
-    var a15 = vec4<f32>(0.0);
-    for (var ci = 0u; ci < params.ic; ci++) {
-        for (var a = 0u; a < params.kd; a++) {
-            let iz = i32(oz * params.sd + a) - i32(params.pd);
-            let z_in = iz >= 0 && iz < i32(params.id);
-            for (var b = 0u; b < params.kh; b++) {
-                let iy = i32(oy * params.sh + b) - i32(params.ph);
-                // No early `continue` on padding rows: every lane must reach the
-                // broadcasts. Padding rows read row 0 and are masked to zero.
-                let row_in = z_in && iy >= 0 && iy < i32(params.ih);
-                let row = (((params.ic0 + ci) * params.id + u32(clamp(iz, 0, i32(params.id) - 1))) * params.ih
-                           + u32(clamp(iy, 0, i32(params.ih) - 1))) * params.iw;
-                let wrow = ((ci * params.kd + a) * params.kh + b) * params.kw;
-                for (var c = 0u; c < params.kw; c++) {
-                    let wi = (wrow + c) * 16u + my_oc;
-                    let wl = w[wi >> 2u][wi & 3u];
-                    let wh = w[(wi >> 2u) + 2u][wi & 3u];
-                    let ix = ix0 + i32(c);
-                    let inside = (ix >= vec4<i32>(0)) & (ix < vec4<i32>(iw)) & vec4<bool>(row_in);
-                    let cl = vec4<u32>(clamp(ix, vec4<i32>(0), vec4<i32>(iw - 1)));
-                    let xv = select(vec4<f32>(0.0),
-                                    vec4<f32>(x[row + cl.x], x[row + cl.y], x[row + cl.z], x[row + cl.w]),
-                                    inside);
-                    a0 += subgroupBroadcast(wl, 0u) * xv;
-                    a1 += subgroupBroadcast(wl, 1u) * xv;
-                    a2 += subgroupBroadcast(wl, 2u) * xv;
-                    a3 += subgroupBroadcast(wl, 3u) * xv;
-                    a4 += subgroupBroadcast(wl, 4u) * xv;
-                    a5 += subgroupBroadcast(wl, 5u) * xv;
-                    a6 += subgroupBroadcast(wl, 6u) * xv;
-                    a7 += subgroupBroadcast(wl, 7u) * xv;
-                    a8 += subgroupBroadcast(wh, 0u) * xv;
-                    a9 += subgroupBroadcast(wh, 1u) * xv;
-                    a10 += subgroupBroadcast(wh, 2u) * xv;
-                    a11 += subgroupBroadcast(wh, 3u) * xv;
-                    a12 += subgroupBroadcast(wh, 4u) * xv;
-                    a13 += subgroupBroadcast(wh, 5u) * xv;
-                    a14 += subgroupBroadcast(wh, 6u) * xv;
-                    a15 += subgroupBroadcast(wh, 7u) * xv;
-                }
-            }
-        }
-    }
-    if (!live) { return; }
-    let accs = array<vec4<f32>, 16>(a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, a12, a13, a14, a15);
+// x[row + i] for i in [0, iw), else 0.
+fn x_at(row: vec2<u32>, i: i32) -> f32 {
+    let v = x[row.x + u32(clamp(i, 0, i32(params.iw) - 1))];
+    return select(0.0, v, row.y != 0u && i >= 0 && i < i32(params.iw));
+}
+
+fn store(p: Pos, acc: Acc) {
+    if (!p.live) { return; }
     let plane = params.od * params.oh * params.ow;
-    let out_row = (oz * params.oh + oy) * params.ow;
+    let out_row = (p.oz * params.oh + p.oy) * params.ow;
+    // An array for the dynamic indexing below.
+    var accs = array<vec4<f32>, 16>(acc.a0, acc.a1, acc.a2, acc.a3, acc.a4, acc.a5, acc.a6,
+        acc.a7, acc.a8, acc.a9, acc.a10, acc.a11, acc.a12, acc.a13, acc.a14, acc.a15);
     for (var o = 0u; o < 16u; o++) {
         let oc = params.oc0 + o;
         if (oc >= params.oc) { break; }
         let b = bias[oc];
         for (var j = 0u; j < 4u; j++) {
-            let ox = x0 + j;
+            let ox = p.x0 + j;
             if (ox >= params.ow) { break; }
             let idx = oc * plane + out_row + ox;
             var v = accs[o][j];
@@ -134,4 +121,79 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
             y[idx] = v;
         }
     }
+}
+
+// Any kernel size, stride and padding.
+@compute @workgroup_size(WG)
+fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+        @builtin(local_invocation_index) lid: u32,
+        @builtin(subgroup_invocation_id) lane: u32) {
+    let t = thread_index(wid, nwg, lid);
+    let owb = (params.ow + 3u) / 4u;
+    // Whole workgroups past the positions leave (uniform over the workgroup).
+    if (t >= (params.od * params.oh * owb + WG - 1u) / WG * WG) { return; }
+    let p = position(t);
+    var acc = Acc(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
+    let ix0 = vec4<i32>(vec4<u32>(p.x0, p.x0 + 1u, p.x0 + 2u, p.x0 + 3u) * params.sw) - i32(params.pw);
+    for (var ci = 0u; ci < params.ic; ci++) {
+        for (var a = 0u; a < params.kd; a++) {
+            let iz = i32(p.oz * params.sd + a) - i32(params.pd);
+            for (var b = 0u; b < params.kh; b++) {
+                let row = input_row(ci, iz, i32(p.oy * params.sh + b) - i32(params.ph));
+                let wrow = ((ci * params.kd + a) * params.kh + b) * params.kw;
+                for (var c = 0u; c < params.kw; c++) {
+                    let ix = ix0 + i32(c);
+                    let inside = (ix >= vec4<i32>(0)) & (ix < vec4<i32>(i32(params.iw))) & vec4<bool>(row.y != 0u);
+                    let cl = vec4<u32>(clamp(ix, vec4<i32>(0), vec4<i32>(i32(params.iw) - 1)));
+                    let xv = select(vec4<f32>(0.0),
+                                    vec4<f32>(x[row.x + cl.x], x[row.x + cl.y], x[row.x + cl.z], x[row.x + cl.w]),
+                                    inside);
+                    let wv = weights(wrow + c, lane);
+                    acc = tap(acc, xv, wv.x, wv.y);
+                }
+            }
+        }
+    }
+    store(p, acc);
+}
+
+// Kernel width 3, stride 1 along the last axis: the 6 input values of a row serve all
+// three taps (6 loads per row instead of 12).
+@compute @workgroup_size(WG)
+fn main_k3s1(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+        @builtin(local_invocation_index) lid: u32,
+        @builtin(subgroup_invocation_id) lane: u32) {
+    let t = thread_index(wid, nwg, lid);
+    let owb = (params.ow + 3u) / 4u;
+    if (t >= (params.od * params.oh * owb + WG - 1u) / WG * WG) { return; }
+    let p = position(t);
+    var acc = Acc(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
+    let i0 = i32(p.x0) - i32(params.pw);
+    for (var ci = 0u; ci < params.ic; ci++) {
+        for (var a = 0u; a < params.kd; a++) {
+            let iz = i32(p.oz * params.sd + a) - i32(params.pd);
+            for (var b = 0u; b < params.kh; b++) {
+                let row = input_row(ci, iz, i32(p.oy * params.sh + b) - i32(params.ph));
+                let wrow = ((ci * params.kd + a) * params.kh + b) * 3u;
+                var xa: vec4<f32>;
+                var xb: vec2<f32>;
+                if (ALIGNED) {
+                    // Inputs x0-1 .. x0+4: one vec4 and its two neighbours.
+                    let mid = select(vec4<f32>(0.0), x4[(row.x + p.x0) / 4u], row.y != 0u);
+                    xa = vec4<f32>(x_at(row, i0), mid.xyz);
+                    xb = vec2<f32>(mid.w, x_at(row, i0 + 5));
+                } else {
+                    xa = vec4<f32>(x_at(row, i0), x_at(row, i0 + 1), x_at(row, i0 + 2), x_at(row, i0 + 3));
+                    xb = vec2<f32>(x_at(row, i0 + 4), x_at(row, i0 + 5));
+                }
+                let w0 = weights(wrow, lane);
+                let w1 = weights(wrow + 1u, lane);
+                let w2 = weights(wrow + 2u, lane);
+                acc = tap(acc, xa, w0.x, w0.y);
+                acc = tap(acc, vec4<f32>(xa.yzw, xb.x), w1.x, w1.y);
+                acc = tap(acc, vec4<f32>(xa.zw, xb), w2.x, w2.y);
+            }
+        }
+    }
+    store(p, acc);
 }

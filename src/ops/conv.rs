@@ -249,6 +249,9 @@ impl Conv {
         let chunk = TILE_WEIGHTS / (TILE_OC * taps);
         let w = self.weight.as_f32();
         let positions = g.o[0] * g.o[1] * g.o[2].div_ceil(4);
+        let k3s1 = g.k[2] == 3 && g.s[2] == 1;
+        let entry = if k3s1 { "main_k3s1" } else { "main" };
+        let aligned = k3s1 && g.p[2] == 1 && g.i[2] % 4 == 0;
         let residual_bind = |po: usize| {
             if self.residual {
                 Bind::Input { input: 1, part: po }
@@ -309,7 +312,7 @@ impl Conv {
                             (last && self.residual) as u32,
                         ];
                         out.push(
-                            Launch::new("conv_tiled.wgsl", "main", &params)
+                            Launch::new("conv_tiled.wgsl", entry, &params)
                                 .bind(Bind::Input { input: 0, part: pi })
                                 .bind(Bind::Const(Arc::new(
                                     bytemuck::cast_slice(&packed).to_vec(),
@@ -320,6 +323,8 @@ impl Conv {
                                     output: 0,
                                     part: po,
                                 })
+                                .bind(Bind::Input { input: 0, part: pi })
+                                .constant("ALIGNED", aligned as u8 as f64)
                                 .threads(positions as u64),
                         );
                     }
