@@ -1,8 +1,12 @@
-// Voxel head + Gaussian splatting + argmax (SPEC §4.5); see src/ops/head.rs.
-// `bin`: one thread per 8^3 tile lists, in anchor order, the Gaussians whose 3-sigma
-// box may reach the tile. `main`: one thread per output voxel: trilinear sample of
-// F_fused for every channel, LayerNorm, linear -> V_voxel; the tile's Gaussians ->
-// V_gauss; label = first maximum of V_voxel + V_gauss.
+// Voxel head + Gaussian splatting + argmax (SPEC §4.5); see src/ops/head.rs. After
+// head_bin.wgsl has listed each tile's Gaussians and tabled their parameters, one
+// thread per output voxel: trilinear sample of F_fused for every channel, LayerNorm,
+// linear -> V_voxel; the tile's Gaussians -> V_gauss; label = first maximum of
+// V_voxel + V_gauss.
+//
+// Loads are what this kernel waits on (on llvmpipe every storage load is a loop over
+// the SIMD lanes): the LayerNorm and linear parameters come from a uniform array, the
+// Gaussian table and F_exp are read as vec4s.
 #include "common.wgsl"
 #include "trilinear.wgsl"
 
@@ -27,47 +31,21 @@ override DEG: u32 = 1u;
 
 @group(0) @binding(0) var<uniform> params: Params;
 @group(0) @binding(1) var<storage, read> feats: array<f32>;   // F_fused [C, X, Y, Z]
-@group(0) @binding(2) var<storage, read> gauss: array<f32>;   // [K, 11]
-@group(0) @binding(3) var<storage, read> f_exp: array<f32>;   // [K, N * J]
-@group(0) @binding(4) var<storage, read> norm_w: array<f32>;
-@group(0) @binding(5) var<storage, read> norm_b: array<f32>;
-@group(0) @binding(6) var<storage, read> lin_w: array<f32>;   // [N, C]
-@group(0) @binding(7) var<storage, read> lin_b: array<f32>;
-@group(0) @binding(8) var<storage, read_write> labels: array<u32>;
-@group(0) @binding(9) var<storage, read_write> bins: array<u32>;  // [tiles, K + 1]
-@group(0) @binding(10) var<storage, read_write> v_voxel: array<f32>;
-@group(0) @binding(11) var<storage, read_write> v_gauss: array<f32>;
+@group(0) @binding(2) var<storage, read> bins: array<u32>;    // table [K, 16], lists
+@group(0) @binding(3) var<storage, read> table: array<vec4<f32>>;  // the same buffer
+@group(0) @binding(4) var<storage, read> f_exp: array<f32>;  // [K, N * J]
+@group(0) @binding(9) var<storage, read> f_exp4: array<vec4<f32>>;  // the same, J % 4 == 0
+// lin_w [N, C], then norm_w [C], norm_b [C], lin_b [N].
+@group(0) @binding(5) var<uniform> hw: array<vec4<f32>, 4096>;
+@group(0) @binding(6) var<storage, read_write> labels: array<u32>;
+@group(0) @binding(7) var<storage, read_write> v_voxel: array<f32>;
+@group(0) @binding(8) var<storage, read_write> v_gauss: array<f32>;
 
-fn radius(i: u32) -> f32 {
-    let b = i * 11u;
-    return 3.0 * max(max(gauss[b + 3u], gauss[b + 4u]), gauss[b + 5u]);
-}
-
-@compute @workgroup_size(WG)
-fn bin(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-       @builtin(local_invocation_index) lid: u32) {
-    let t = thread_index(wid, nwg, lid);
-    if (t >= params.tx * params.ty * params.tz) { return; }
-    let tile = vec3<i32>(vec3<u32>(t / (params.ty * params.tz), (t / params.tz) % params.ty, t % params.tz));
-    let lo_t = tile * i32(TILE);
-    let hi_t = lo_t + i32(TILE - 1u);
-    let u = f32(params.u);
-    var count = 0u;
-    let base = t * (params.k + 1u);
-    for (var i = 0u; i < params.k; i++) {
-        let m = vec3<f32>(gauss[i * 11u], gauss[i * 11u + 1u], gauss[i * 11u + 2u]);
-        let r = radius(i);
-        // Output indices a whose centre (a + 0.5) / u may lie within r of m, widened by
-        // one voxel each side (a superset; the exact test runs per voxel).
-        let lo = vec3<i32>(floor(u * (m - r) - 0.5)) - 1;
-        let hi = vec3<i32>(ceil(u * (m + r) - 0.5)) + 1;
-        if (all(lo <= hi_t) && all(hi >= lo_t)) {
-            bins[base + 1u + count] = i;
-            count += 1u;
-        }
-    }
-    bins[base] = count;
-}
+fn hw_at(i: u32) -> f32 { return hw[i >> 2u][i & 3u]; }
+fn lin_w(i: u32) -> f32 { return hw_at(i); }
+fn norm_w(c: u32) -> f32 { return hw_at(NC * CH + c); }
+fn norm_b(c: u32) -> f32 { return hw_at(NC * CH + CH + c); }
+fn lin_b(n: u32) -> f32 { return hw_at(NC * CH + 2u * CH + n); }
 
 fn sh(d: vec3<f32>, degree: u32, out: ptr<function, array<f32, 16>>) {
     let x = d.x;
@@ -138,7 +116,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     }
     let inv = 1.0 / sqrt(sq / f32(CH) + params.eps);
     for (var c = 0u; c < CH; c++) {
-        h[c] = (h[c] - mean) * inv * norm_w[c] + norm_b[c];
+        h[c] = (h[c] - mean) * inv * norm_w(c) + norm_b(c);
     }
 
     // Gaussians of this voxel's tile, in anchor order.
@@ -148,33 +126,44 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
         let u = f32(params.u);
         let centre = (vec3<f32>(f32(a), f32(b), f32(d)) + 0.5) / u;
         let tile = ((a / TILE) * params.ty + b / TILE) * params.tz + d / TILE;
-        let base = tile * (params.k + 1u);
+        let base = params.k * 16u + tile * (params.k + 1u);
         let count = bins[base];
         var y: array<f32, 16>;
         for (var t = 0u; t < count; t++) {
             let i = bins[base + 1u + t];
-            let p = i * 11u;
-            let m = vec3<f32>(gauss[p], gauss[p + 1u], gauss[p + 2u]);
-            let s = vec3<f32>(gauss[p + 3u], gauss[p + 4u], gauss[p + 5u]);
+            let p0 = table[i * 4u];
+            let p1 = table[i * 4u + 1u];
+            let m = p0.xyz;
+            let s = vec3<f32>(p0.w, p1.xy);
             let dd = centre - m;
             let r = 3.0 * max(max(s.x, s.y), s.z);
             if (any(abs(dd) > vec3<f32>(r))) { continue; }
-            let qw = gauss[p + 6u]; let qx = gauss[p + 7u]; let qy = gauss[p + 8u]; let qz = gauss[p + 9u];
-            // Columns of R (3DGS build_rotation): (R^T d)_k = sum_l d_l R[l][k].
-            let r0 = vec3<f32>(1.0 - 2.0 * (qy * qy + qz * qz), 2.0 * (qx * qy + qw * qz), 2.0 * (qx * qz - qw * qy));
-            let r1 = vec3<f32>(2.0 * (qx * qy - qw * qz), 1.0 - 2.0 * (qx * qx + qz * qz), 2.0 * (qy * qz + qw * qx));
-            let r2 = vec3<f32>(2.0 * (qx * qz + qw * qy), 2.0 * (qy * qz - qw * qx), 1.0 - 2.0 * (qx * qx + qy * qy));
+            let p2 = table[i * 4u + 2u];
+            let p3 = table[i * 4u + 3u];
+            let r0 = vec3<f32>(p1.w, p2.xy);
+            let r1 = vec3<f32>(p2.zw, p3.x);
+            let r2 = p3.yzw;
             let t0 = (dd.x * r0.x + dd.y * r0.y + dd.z * r0.z) / s.x;
             let t1 = (dd.x * r1.x + dd.y * r1.y + dd.z * r1.z) / s.y;
             let t2 = (dd.x * r2.x + dd.y * r2.y + dd.z * r2.z) / s.z;
             let q = t0 * t0 + t1 * t1 + t2 * t2;
             let norm = max(sqrt(dd.x * dd.x + dd.y * dd.y + dd.z * dd.z), 1e-6);
             sh(dd / norm, DEG, &y);
-            let weight = gauss[p + 10u] * exp(-0.5 * q);
+            let weight = p1.z * exp(-0.5 * q);
             let e = i * NC * JN;
             for (var n = 0u; n < NC; n++) {
                 var v = 0.0;
-                for (var j = 0u; j < JN; j++) { v += y[j] * f_exp[e + n * JN + j]; }
+                if (JN % 4u == 0u) {
+                    for (var j = 0u; j < JN; j += 4u) {
+                        let f = f_exp4[(e + n * JN + j) / 4u];
+                        v += y[j] * f.x;
+                        v += y[j + 1u] * f.y;
+                        v += y[j + 2u] * f.z;
+                        v += y[j + 3u] * f.w;
+                    }
+                } else {
+                    for (var j = 0u; j < JN; j++) { v += y[j] * f_exp[e + n * JN + j]; }
+                }
                 g[n] += weight * v;
             }
         }
@@ -184,8 +173,8 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     var best_v = 0.0;
     for (var n = 0u; n < NC; n++) {
         var s = 0.0;
-        for (var c = 0u; c < CH; c++) { s += lin_w[n * CH + c] * h[c]; }
-        let logit = s + lin_b[n];
+        for (var c = 0u; c < CH; c++) { s += lin_w(n * CH + c) * h[c]; }
+        let logit = s + lin_b(n);
         if (params.keep_logits != 0u) {
             v_voxel[n * nv + idx] = logit;
             v_gauss[n * nv + idx] = g[n];

@@ -48,6 +48,7 @@ pub const SOURCES: &[(&str, &str)] = &[
     ("topk.wgsl", include_str!("../../shaders/topk.wgsl")),
     ("gaussian.wgsl", include_str!("../../shaders/gaussian.wgsl")),
     ("head.wgsl", include_str!("../../shaders/head.wgsl")),
+    ("head_bin.wgsl", include_str!("../../shaders/head_bin.wgsl")),
     (
         "render_mesh.wgsl",
         include_str!("../../shaders/render_mesh.wgsl"),

@@ -23,6 +23,14 @@ pub const TILE: usize = 8;
 /// Largest channel count and class count the kernel's registers hold.
 pub const MAX_CHANNELS: usize = 256;
 pub const MAX_CLASSES: usize = 32;
+/// Floats of head.wgsl's uniform parameter array (64 KiB); holds N*C + 2C + N.
+const HEAD_UNIFORM_FLOATS: usize = 16384;
+
+/// Words of head_bin.wgsl's scratch: the Gaussian table `[K, 16]`, then per tile a
+/// count and up to K Gaussian indices.
+fn bins_len(tiles: [usize; 3], k: usize) -> usize {
+    k * 16 + tiles[0] * tiles[1] * tiles[2] * (k + 1)
+}
 
 pub const SH_C0: f32 = 0.282_094_8;
 pub const SH_C1: f32 = 0.488_602_5;
@@ -134,7 +142,8 @@ impl HeadSplat {
     }
 
     /// Inputs: F_fused `[C, X, Y, Z]`, Gaussians `[K, 11]`, F_exp `[K, N * J]`.
-    /// Outputs: labels `[Xo, Yo, Zo]` (u32), tile bins (u32 scratch), and with
+    /// Outputs: labels `[Xo, Yo, Zo]` (u32), the Gaussian table and tile bins of
+    /// head_bin.wgsl (u32 scratch, zeros from the CPU reference), and with
     /// `keep_logits` V_voxel and V_gauss.
     pub fn shapes(&self, s: &[&[usize]]) -> Result<Vec<(Vec<usize>, DType)>, OpError> {
         let (f, g, e) = (s[0], s[1], s[2]);
@@ -167,7 +176,7 @@ impl HeadSplat {
         let t = tiles(out);
         let mut v = vec![
             (out.to_vec(), DType::U32),
-            (vec![t[0] * t[1] * t[2] * (g[0] + 1)], DType::U32),
+            (vec![bins_len(t, g[0])], DType::U32),
         ];
         if self.keep_logits {
             v.push((vec![n, out[0], out[1], out[2]], DType::F32));
@@ -236,7 +245,7 @@ impl HeadSplat {
         let t = tiles([xo, yo, zo]);
         let mut out = vec![
             HostTensor::u32(&[xo, yo, zo], labels),
-            HostTensor::zeros(&[t[0] * t[1] * t[2] * (k_n + 1)], DType::U32),
+            HostTensor::zeros(&[bins_len(t, k_n)], DType::U32),
         ];
         if self.keep_logits {
             out.push(HostTensor::f32(&[n_n, xo, yo, zo], v_voxel));
@@ -356,35 +365,33 @@ impl HeadSplat {
                 dummy()
             }
         };
-        let norm_w = const_f32(&self.norm_weight);
-        let norm_b = const_f32(&self.norm_bias);
-        let lin_w = Bind::Const(Arc::new(
-            bytemuck::cast_slice(&self.linear_weight[..]).to_vec(),
-        ));
-        let lin_b = const_f32(&self.linear_bias);
-        let launch = |entry: &'static str, threads: usize| {
-            Launch::new("head.wgsl", entry, &params)
-                .constant("CH", f[0] as f64)
-                .constant("NC", self.classes as f64)
-                .constant("JN", self.coeffs() as f64)
-                .constant("DEG", self.sh_degree as f64)
-                .bind(Bind::Input { input: 0, part: 0 })
-                .bind(Bind::Input { input: 1, part: 0 })
-                .bind(Bind::Input { input: 2, part: 0 })
-                .bind(norm_w.clone())
-                .bind(norm_b.clone())
-                .bind(lin_w.clone())
-                .bind(lin_b.clone())
-                .bind(Bind::Output { output: 0, part: 0 })
-                .bind(Bind::Output { output: 1, part: 0 })
-                .bind(logits(2))
-                .bind(logits(3))
-                .threads(threads as u64)
-        };
-        vec![
-            launch("bin", t[0] * t[1] * t[2]),
-            launch("main", out[0] * out[1] * out[2]),
-        ]
+        // head.wgsl's uniform array: lin_w [N, C], norm_w [C], norm_b [C], lin_b [N].
+        let mut hw = Vec::with_capacity(HEAD_UNIFORM_FLOATS);
+        hw.extend_from_slice(&self.linear_weight);
+        hw.extend_from_slice(&self.norm_weight);
+        hw.extend_from_slice(&self.norm_bias);
+        hw.extend_from_slice(&self.linear_bias);
+        hw.resize(HEAD_UNIFORM_FLOATS, 0.0);
+        let bin = Launch::new("head_bin.wgsl", "bin", &params)
+            .bind(Bind::Input { input: 1, part: 0 })
+            .bind(Bind::Output { output: 1, part: 0 })
+            .threads((t[0] * t[1] * t[2]).max(k) as u64);
+        let main = Launch::new("head.wgsl", "main", &params)
+            .constant("CH", f[0] as f64)
+            .constant("NC", self.classes as f64)
+            .constant("JN", self.coeffs() as f64)
+            .constant("DEG", self.sh_degree as f64)
+            .bind(Bind::Input { input: 0, part: 0 })
+            .bind(Bind::Output { output: 1, part: 0 })
+            .bind(Bind::Output { output: 1, part: 0 })
+            .bind(Bind::Input { input: 2, part: 0 })
+            .bind(const_f32(&hw))
+            .bind(Bind::Output { output: 0, part: 0 })
+            .bind(logits(2))
+            .bind(logits(3))
+            .bind(Bind::Input { input: 2, part: 0 })
+            .threads((out[0] * out[1] * out[2]) as u64);
+        vec![bin, main]
     }
 }
 
