@@ -18,8 +18,10 @@ struct Params {
     kd: u32, kh: u32, kw: u32,
     sd: u32, sh: u32, sw: u32,
     pd: u32, ph: u32, pw: u32,
-    // First output channel of this launch's block, first input channel of its chunk.
-    oc0: u32, ic0: u32,
+    // First output channel of this launch's first block, first input channel of its
+    // chunk; blocks of 16 channels in this launch, threads per block (whole workgroups,
+    // so every workgroup works on one block).
+    oc0: u32, ic0: u32, blocks: u32, per_block: u32,
     accumulate: u32, epilogue: u32, relu: u32, residual: u32,
 }
 
@@ -39,6 +41,11 @@ override ALIGNED: bool = false;
 // The 16 accumulator rows (output channels) x 4 columns (outputs along the last axis),
 // a struct passed by value so that it stays in registers.
 struct Acc { a0: vec4<f32>, a1: vec4<f32>, a2: vec4<f32>, a3: vec4<f32>, a4: vec4<f32>, a5: vec4<f32>, a6: vec4<f32>, a7: vec4<f32>, a8: vec4<f32>, a9: vec4<f32>, a10: vec4<f32>, a11: vec4<f32>, a12: vec4<f32>, a13: vec4<f32>, a14: vec4<f32>, a15: vec4<f32> }
+
+fn zero_acc() -> Acc {
+    let z = vec4<f32>(0.0);
+    return Acc(z, z, z, z, z, z, z, z, z, z, z, z, z, z, z, z);
+}
 
 // One kernel tap: acc.a[o] += w[o] * xv, the 16 weights taken from lanes 0..7 of wl / wh.
 fn tap(acc_in: Acc, xv: vec4<f32>, wl: f32, wh: f32) -> Acc {
@@ -68,16 +75,21 @@ fn weights(i: u32, lane: u32) -> vec2<f32> {
     return vec2<f32>(w[wi >> 2u][wi & 3u], w[(wi >> 2u) + 2u][wi & 3u]);
 }
 
-// A thread's output position: channel-block-relative, clamped for lanes past the end.
-struct Pos { live: bool, x0: u32, oy: u32, oz: u32 }
+// A thread's channel block (first channel, first weight tap) and output position,
+// clamped for threads past the last position (they still supply weights to the others).
+struct Pos { live: bool, x0: u32, oy: u32, oz: u32, oc0: u32, wbase: u32 }
 
 fn position(t: u32) -> Pos {
+    let blk = t / params.per_block;
+    let s = t % params.per_block;
     let owb = (params.ow + 3u) / 4u;
     let n_pos = params.od * params.oh * owb;
-    var r = min(t, n_pos - 1u);
+    var r = min(s, n_pos - 1u);
     let xb = r % owb;
     r = r / owb;
-    return Pos(t < n_pos, xb * 4u, r % params.oh, r / params.oh);
+    let taps = params.kd * params.kh * params.kw;
+    return Pos(s < n_pos, xb * 4u, r % params.oh, r / params.oh,
+               params.oc0 + blk * 16u, blk * params.ic * taps);
 }
 
 // Start of input row (ci, iz, iy) clamped into the tensor, and whether it is inside.
@@ -104,7 +116,7 @@ fn store(p: Pos, acc: Acc) {
     var accs = array<vec4<f32>, 16>(acc.a0, acc.a1, acc.a2, acc.a3, acc.a4, acc.a5, acc.a6,
         acc.a7, acc.a8, acc.a9, acc.a10, acc.a11, acc.a12, acc.a13, acc.a14, acc.a15);
     for (var o = 0u; o < 16u; o++) {
-        let oc = params.oc0 + o;
+        let oc = p.oc0 + o;
         if (oc >= params.oc) { break; }
         let b = bias[oc];
         for (var j = 0u; j < 4u; j++) {
@@ -129,11 +141,10 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
         @builtin(local_invocation_index) lid: u32,
         @builtin(subgroup_invocation_id) lane: u32) {
     let t = thread_index(wid, nwg, lid);
-    let owb = (params.ow + 3u) / 4u;
-    // Whole workgroups past the positions leave (uniform over the workgroup).
-    if (t >= (params.od * params.oh * owb + WG - 1u) / WG * WG) { return; }
+    // Whole workgroups past the last block leave (uniform over the workgroup).
+    if (t >= params.blocks * params.per_block) { return; }
     let p = position(t);
-    var acc = Acc(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
+    var acc = zero_acc();
     let ix0 = vec4<i32>(vec4<u32>(p.x0, p.x0 + 1u, p.x0 + 2u, p.x0 + 3u) * params.sw) - i32(params.pw);
     for (var ci = 0u; ci < params.ic; ci++) {
         for (var a = 0u; a < params.kd; a++) {
@@ -148,7 +159,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
                     let xv = select(vec4<f32>(0.0),
                                     vec4<f32>(x[row.x + cl.x], x[row.x + cl.y], x[row.x + cl.z], x[row.x + cl.w]),
                                     inside);
-                    let wv = weights(wrow + c, lane);
+                    let wv = weights(p.wbase + wrow + c, lane);
                     acc = tap(acc, xv, wv.x, wv.y);
                 }
             }
@@ -164,10 +175,10 @@ fn main_k3s1(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg
         @builtin(local_invocation_index) lid: u32,
         @builtin(subgroup_invocation_id) lane: u32) {
     let t = thread_index(wid, nwg, lid);
-    let owb = (params.ow + 3u) / 4u;
-    if (t >= (params.od * params.oh * owb + WG - 1u) / WG * WG) { return; }
+    // Whole workgroups past the last block leave (uniform over the workgroup).
+    if (t >= params.blocks * params.per_block) { return; }
     let p = position(t);
-    var acc = Acc(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
+    var acc = zero_acc();
     let i0 = i32(p.x0) - i32(params.pw);
     for (var ci = 0u; ci < params.ic; ci++) {
         for (var a = 0u; a < params.kd; a++) {
@@ -186,14 +197,45 @@ fn main_k3s1(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg
                     xa = vec4<f32>(x_at(row, i0), x_at(row, i0 + 1), x_at(row, i0 + 2), x_at(row, i0 + 3));
                     xb = vec2<f32>(x_at(row, i0 + 4), x_at(row, i0 + 5));
                 }
-                let w0 = weights(wrow, lane);
-                let w1 = weights(wrow + 1u, lane);
-                let w2 = weights(wrow + 2u, lane);
+                let w0 = weights(p.wbase + wrow, lane);
+                let w1 = weights(p.wbase + wrow + 1u, lane);
+                let w2 = weights(p.wbase + wrow + 2u, lane);
                 acc = tap(acc, xa, w0.x, w0.y);
                 acc = tap(acc, vec4<f32>(xa.yzw, xb.x), w1.x, w1.y);
                 acc = tap(acc, vec4<f32>(xa.zw, xb), w2.x, w2.y);
             }
         }
+    }
+    store(p, acc);
+}
+
+// 1x1 kernel, no padding, any stride; with stride 1 the op flattens the spatial axes
+// into the last one (od = oh = 1). 4 outputs along the last axis per thread, one
+// aligned vec4 of input when ALIGNED (stride 1, positions a multiple of 4).
+@compute @workgroup_size(WG)
+fn main_k1(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+        @builtin(local_invocation_index) lid: u32,
+        @builtin(subgroup_invocation_id) lane: u32) {
+    let t = thread_index(wid, nwg, lid);
+    // Whole workgroups past the last block leave (uniform over the workgroup).
+    if (t >= params.blocks * params.per_block) { return; }
+    let p = position(t);
+    var acc = zero_acc();
+    let plane = params.id * params.ih * params.iw;
+    let offset = (p.oz * params.sd * params.ih + p.oy * params.sh) * params.iw;
+    let i0 = i32(p.x0 * params.sw);
+    let sw = i32(params.sw);
+    for (var ci = 0u; ci < params.ic; ci++) {
+        let row = vec2<u32>((params.ic0 + ci) * plane + offset, 1u);
+        var xv: vec4<f32>;
+        if (ALIGNED) {
+            xv = x4[(row.x + p.x0) / 4u];
+        } else {
+            xv = vec4<f32>(x_at(row, i0), x_at(row, i0 + sw), x_at(row, i0 + 2 * sw),
+                           x_at(row, i0 + 3 * sw));
+        }
+        let wv = weights(p.wbase + ci, lane);
+        acc = tap(acc, xv, wv.x, wv.y);
     }
     store(p, acc);
 }

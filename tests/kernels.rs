@@ -107,6 +107,9 @@ fn conv2d_any_kernel_stride_padding() {
         (4, 9, 16, 16, 3, 2, 1), // stride 2
         (16, 16, 24, 77, 3, 1, 1),
         (3, 4, 9, 11, 5, 3, 0),
+        (120, 3, 5, 8, 3, 1, 1),   // 2 input-channel chunks of the tiled kernel, aligned rows
+        (7, 18, 6, 9, 3, 1, 0),    // width 3, stride 1, no padding; 2 channel blocks
+        (8, 33, 4, 12, 1, 1, 0),   // 1x1 on 48 positions (vec4 rows), 3 channel blocks
     ] {
         let conv = Conv::new(
             random_tensor(&[oc, ic, k, k], 12),
@@ -115,7 +118,7 @@ fn conv2d_any_kernel_stride_padding() {
             p,
         )
         .relu(oc % 2 == 1);
-        check(
+        common::check_variants(
             &format!("conv2d {ic}->{oc} {h}x{w} k{k} s{s} p{p}"),
             Op::Conv(conv),
             &[random_tensor(&[ic, h, w], 14)],
@@ -132,6 +135,8 @@ fn conv3d_3x3x3_and_1x1x1() {
         (8, 16, [16, 16, 4], 3, 2, 1),
         (9, 3, [17, 13, 5], 1, 1, 0),
         (16, 16, [8, 8, 8], 1, 2, 0), // the FPN3D stride-2 shortcut
+        (40, 19, [5, 6, 8], 3, 1, 1), // 2 input-channel chunks x 2 channel blocks, aligned
+        (3, 17, [4, 5, 3], 3, 1, 0),  // no padding
     ] {
         let conv = Conv::new(
             random_tensor(&[oc, ic, k, k, k], 15),
@@ -140,8 +145,8 @@ fn conv3d_3x3x3_and_1x1x1() {
             p,
         )
         .relu(true);
-        check(
-            &format!("conv3d {ic}->{oc} {dims:?} k{k} s{s}"),
+        common::check_variants(
+            &format!("conv3d {ic}->{oc} {dims:?} k{k} s{s} p{p}"),
             Op::Conv(conv),
             &[random_tensor(&[ic, dims[0], dims[1], dims[2]], 17)],
         );
@@ -161,7 +166,7 @@ fn conv3d_residual_epilogue() {
     .with_residual(true);
     let x = random_tensor(&[c, d[0], d[1], d[2]], 20);
     let r = random_tensor(&[c, d[0], d[1], d[2]], 21);
-    check("conv3d residual", Op::Conv(conv), &[x, r]);
+    common::check_variants("conv3d residual", Op::Conv(conv), &[x, r]);
 }
 
 #[test]
@@ -284,8 +289,9 @@ fn cast_f32_f16_round_trip() {
 
 #[test]
 fn pointwise_conv_as_gemm() {
-    // 1x1, stride 1, IC and positions multiples of 4: the GEMM path (shaders/pointwise.wgsl),
-    // odd output channel counts included; with bias, ReLU and a residual.
+    // 1x1, stride 1, IC and positions multiples of 4: the GEMM path (shaders/pointwise.wgsl)
+    // without subgroups, conv_tiled.wgsl's main_k1 with them; odd output channel counts
+    // included; with bias, ReLU and a residual.
     for (ic, oc, dims, relu, residual) in [
         (8, 12, vec![16, 20], true, false),
         (16, 13, vec![7, 8, 4], false, true),
@@ -310,8 +316,11 @@ fn pointwise_conv_as_gemm() {
         if residual {
             ins.push(random_tensor(&yshape, 43));
         }
-        assert_eq!(common::dispatches(ctx(), Op::Conv(conv.clone()), &ins), 1);
-        check(
+        assert_eq!(
+            common::dispatches(common::plain_ctx(), Op::Conv(conv.clone()), &ins),
+            1
+        );
+        common::check_variants(
             &format!("pointwise {ic}->{oc} {dims:?} relu={relu} residual={residual}"),
             Op::Conv(conv),
             &ins,

@@ -73,6 +73,9 @@ pub struct ModelBenchArgs {
     /// the PyTorch comparison can load the same model.
     #[arg(long)]
     pub write_weights: Option<std::path::PathBuf>,
+    /// Also list the N slowest nodes of the last run (name, ms, GFLOP/s).
+    #[arg(long, default_value_t = 0)]
+    pub nodes: usize,
 }
 
 struct Case {
@@ -214,6 +217,7 @@ fn bench_model(args: &ModelBenchArgs) -> anyhow::Result<()> {
     let mut totals = Vec::new();
     let mut per_stage: Vec<Vec<f64>> = vec![Vec::new(); STAGES.len()];
     let mut flops = vec![0u64; STAGES.len()];
+    let mut slowest: Vec<(String, f64, u64)> = Vec::new();
     for _ in 0..args.runs.max(1) {
         let t0 = Instant::now();
         engine.run(&frame)?;
@@ -221,6 +225,11 @@ fn bench_model(args: &ModelBenchArgs) -> anyhow::Result<()> {
         if let Some(p) = engine.profile() {
             let mut s = vec![0.0; STAGES.len()];
             flops = vec![0u64; STAGES.len()];
+            slowest = p
+                .nodes
+                .iter()
+                .map(|n| (n.name.clone(), n.seconds, n.flops))
+                .collect();
             for n in &p.nodes {
                 let i = stage_index(&n.name);
                 s[i] += n.seconds;
@@ -285,6 +294,14 @@ fn bench_model(args: &ModelBenchArgs) -> anyhow::Result<()> {
         total * 1e3,
         args.runs
     );
+    slowest.sort_by(|a, b| b.1.total_cmp(&a.1));
+    for (name, t, f) in slowest.iter().take(args.nodes) {
+        println!(
+            "  node {name:<40} {:>10.1} ms {:>7.2} GFLOP/s",
+            t * 1e3,
+            if *t > 0.0 { *f as f64 / 1e9 / t } else { 0.0 }
+        );
+    }
     if let Some((planned, naive, weights)) = memory {
         let mib = |b: u64| b as f64 / (1 << 20) as f64;
         println!(

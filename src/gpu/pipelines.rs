@@ -18,12 +18,15 @@ type Key = (String, String, Vec<(String, u64)>);
 pub struct Kernel {
     pub pipeline: Arc<wgpu::ComputePipeline>,
     pub layout: Arc<wgpu::BindGroupLayout>,
+    /// The binding numbers that are uniform buffers (their size limit differs).
+    pub uniform_bindings: Arc<Vec<u32>>,
 }
 
 struct Module {
     module: wgpu::ShaderModule,
     bind_layout: Arc<wgpu::BindGroupLayout>,
     pipeline_layout: wgpu::PipelineLayout,
+    uniform_bindings: Arc<Vec<u32>>,
 }
 
 /// A cache of shader modules and compute pipelines.
@@ -107,6 +110,7 @@ impl PipelineCache {
         let kernel = Kernel {
             pipeline: Arc::new(pipeline),
             layout: module.bind_layout.clone(),
+            uniform_bindings: module.uniform_bindings.clone(),
         };
         self.pipelines
             .lock()
@@ -133,7 +137,21 @@ impl PipelineCache {
             bind_group_layouts: &[Some(&bind_layout)],
             immediate_size: 0,
         });
+        let uniform_bindings = entries
+            .iter()
+            .filter(|e| {
+                matches!(
+                    e.ty,
+                    wgpu::BindingType::Buffer {
+                        ty: wgpu::BufferBindingType::Uniform,
+                        ..
+                    }
+                )
+            })
+            .map(|e| e.binding)
+            .collect();
         let module = Arc::new(Module {
+            uniform_bindings: Arc::new(uniform_bindings),
             module: device.create_shader_module(wgpu::ShaderModuleDescriptor {
                 label: Some(shader),
                 source: wgpu::ShaderSource::Wgsl(code.into()),

@@ -214,7 +214,7 @@ impl GpuExecutor {
                     usage: wgpu::BufferUsages::UNIFORM,
                 });
                 let mut resources: Vec<(Loc, u64)> = Vec::new();
-                for b in &l.binds {
+                for (bi, b) in l.binds.iter().enumerate() {
                     let (buffer_loc, size) = match b {
                         Bind::Input { input, part } => {
                             let v = node.inputs[*input];
@@ -237,11 +237,16 @@ impl GpuExecutor {
                             (Loc::Const(idx), consts[idx].size())
                         }
                     };
-                    if size > max_binding {
+                    let limit = if kernel.uniform_bindings.contains(&(bi as u32 + 1)) {
+                        ctx.limits.max_uniform_buffer_binding_size
+                    } else {
+                        max_binding
+                    };
+                    if size > limit {
                         return Err(op_error(
                             &graph,
                             n,
-                            format!("a binding of {size} bytes exceeds the device limit of {max_binding}"),
+                            format!("a binding of {size} bytes exceeds the device limit of {limit}"),
                         ));
                     }
                     resources.push((buffer_loc, size));

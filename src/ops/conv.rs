@@ -246,12 +246,32 @@ impl Conv {
     /// chunk of input channels whose weights fit the kernel's uniform array).
     fn tiled_launches(&self, g: &Geom, x: &TensorDesc, y: &TensorDesc) -> Vec<Launch> {
         let taps = g.k[0] * g.k[1] * g.k[2];
-        let chunk = TILE_WEIGHTS / (TILE_OC * taps);
+        let k1 = g.k == [1, 1, 1] && g.p == [0, 0, 0];
+        let pointwise = k1 && g.s == [1, 1, 1];
+        // A 1x1 stride-1 conv sees the spatial axes as one.
+        let flat;
+        let g = if pointwise {
+            let n = g.o.iter().product();
+            flat = Geom {
+                i: [1, 1, n],
+                o: [1, 1, n],
+                ..*g
+            };
+            &flat
+        } else {
+            g
+        };
         let w = self.weight.as_f32();
         let positions = g.o[0] * g.o[1] * g.o[2].div_ceil(4);
+        let per_block = positions.next_multiple_of(super::launch::WORKGROUP_SIZE as usize);
         let k3s1 = g.k[2] == 3 && g.s[2] == 1;
-        let entry = if k3s1 { "main_k3s1" } else { "main" };
-        let aligned = k3s1 && g.p[2] == 1 && g.i[2] % 4 == 0;
+        let (entry, aligned) = if k1 {
+            ("main_k1", pointwise && g.i[2] % 4 == 0)
+        } else if k3s1 {
+            ("main_k3s1", g.p[2] == 1 && g.i[2] % 4 == 0)
+        } else {
+            ("main", false)
+        };
         let residual_bind = |po: usize| {
             if self.residual {
                 Bind::Input { input: 1, part: po }
@@ -266,23 +286,39 @@ impl Conv {
                 bias[..ocs.len()].copy_from_slice(&b[ocs.clone()]);
             }
             let bias = Bind::Const(Arc::new(bytemuck::cast_slice(&bias).to_vec()));
-            for oc0 in (0..ocs.len()).step_by(TILE_OC) {
-                let n_oc = TILE_OC.min(ocs.len() - oc0);
-                let n_parts = x.parts.len();
-                for (pi, ics) in x.parts.iter().enumerate() {
+            let n_blocks = ocs.len().div_ceil(TILE_OC);
+            let n_parts = x.parts.len();
+            for (pi, ics) in x.parts.iter().enumerate() {
+                // Several whole channel blocks per launch when a block's weights for all
+                // of the part's input channels fit the uniform array (small late layers:
+                // few positions, many channels); else one block and chunks of channels.
+                let block_floats = ics.len() * taps * TILE_OC;
+                let (per_launch, chunk) = if block_floats <= TILE_WEIGHTS {
+                    ((TILE_WEIGHTS / block_floats).min(n_blocks), ics.len())
+                } else {
+                    (1, TILE_WEIGHTS / (TILE_OC * taps))
+                };
+                for b0 in (0..n_blocks).step_by(per_launch) {
+                    let blocks = per_launch.min(n_blocks - b0);
                     for ic0 in (0..ics.len()).step_by(chunk) {
                         let n_ic = chunk.min(ics.len() - ic0);
                         let first = pi == 0 && ic0 == 0;
                         let last = pi + 1 == n_parts && ic0 + n_ic == ics.len();
-                        // [chunk IC, kd, kh, kw, TILE_OC], zero-padded to the array size.
+                        // [block, chunk IC, kd, kh, kw, TILE_OC], zero-padded to the
+                        // array size (channels past the part's end are zero).
                         let mut packed = vec![0.0f32; TILE_WEIGHTS];
-                        for li in 0..n_ic {
-                            let ic = ics.start + ic0 + li;
-                            for t in 0..taps {
-                                for lo in 0..n_oc {
-                                    let oc = ocs.start + oc0 + lo;
-                                    packed[(li * taps + t) * TILE_OC + lo] =
-                                        w[(oc * g.ic + ic) * taps + t];
+                        for bl in 0..blocks {
+                            for li in 0..n_ic {
+                                let ic = ics.start + ic0 + li;
+                                for t in 0..taps {
+                                    let dst = ((bl * n_ic + li) * taps + t) * TILE_OC;
+                                    for lo in 0..TILE_OC {
+                                        let oc = (b0 + bl) * TILE_OC + lo;
+                                        if oc < ocs.len() {
+                                            packed[dst + lo] =
+                                                w[((ocs.start + oc) * g.ic + ic) * taps + t];
+                                        }
+                                    }
                                 }
                             }
                         }
@@ -304,8 +340,10 @@ impl Conv {
                             g.p[0] as u32,
                             g.p[1] as u32,
                             g.p[2] as u32,
-                            oc0 as u32,
+                            (b0 * TILE_OC) as u32,
                             ic0 as u32,
+                            blocks as u32,
+                            per_block as u32,
                             !first as u32,
                             last as u32,
                             (last && self.relu) as u32,
@@ -325,7 +363,7 @@ impl Conv {
                                 })
                                 .bind(Bind::Input { input: 0, part: pi })
                                 .constant("ALIGNED", aligned as u8 as f64)
-                                .threads(positions as u64),
+                                .threads((blocks * per_block) as u64),
                         );
                     }
                 }
@@ -343,11 +381,11 @@ impl Conv {
         let g = self.geom(&x.shape)?;
         let npos = g.o[0] * g.o[1] * g.o[2];
         let pointwise = g.k == [1, 1, 1] && g.s == [1, 1, 1] && g.p == [0, 0, 0];
-        if pointwise && x.is_single() && y.is_single() && g.ic % 4 == 0 && npos % 4 == 0 {
-            return Ok(vec![self.pointwise_launch(&g, npos)]);
-        }
         if caps.subgroups && TILE_OC * g.k.iter().product::<usize>() <= TILE_WEIGHTS {
             return Ok(self.tiled_launches(&g, x, y));
+        }
+        if pointwise && x.is_single() && y.is_single() && g.ic % 4 == 0 && npos % 4 == 0 {
+            return Ok(vec![self.pointwise_launch(&g, npos)]);
         }
         let (tiled, block) = (false, 4);
         let mut out = Vec::new();

@@ -25,6 +25,29 @@ pub fn ctx() -> &'static Arc<GpuContext> {
     })
 }
 
+/// A device without subgroup operations: the kernels' portable variants (the default
+/// context uses the subgroup ones where the adapter offers them, as llvmpipe does).
+pub fn plain_ctx() -> &'static Arc<GpuContext> {
+    static PLAIN: OnceLock<Arc<GpuContext>> = OnceLock::new();
+    PLAIN.get_or_init(|| {
+        ctx();
+        Arc::new(
+            GpuContext::new(&GpuOptions {
+                no_subgroups: true,
+                ..Default::default()
+            })
+            .expect("device without subgroups"),
+        )
+    })
+}
+
+/// [`check`] on both kernel variants: subgroups (where offered) and portable.
+pub fn check_variants(label: &str, op: Op, inputs: &[HostTensor]) -> f32 {
+    let (got, want) = run_both_on(plain_ctx(), op.clone(), inputs);
+    assert_close(&format!("{label} (portable)"), &got, &want, 1e-5, 1e-5);
+    check(label, op, inputs)
+}
+
 /// A device whose largest storage binding is `bytes`, to exercise split tensors.
 pub fn small_binding_ctx(bytes: u64) -> Arc<GpuContext> {
     ctx();
