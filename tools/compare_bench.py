@@ -2,13 +2,16 @@
 """The engine against the PyTorch reference: same config, same weights, same threads.
 
     .venv-ref/bin/python tools/compare_bench.py CONFIG THREADS [--runs 1] [--torch-runs 3]
-        [--cpu] [--bin target/release/sphere] [--out DIR] [--markdown] [--omp-wait passive]
+        [--cpu] [--portable] [--bin target/release/sphere] [--out DIR] [--markdown]
+        [--omp-wait passive]
 
 1. `sphere bench model --config CONFIG --write-weights DIR/CONFIG.safetensors --runs R
    --json` with LP_NUM_THREADS=THREADS (llvmpipe's thread count): random weights, and
    that run's JSON is the engine side (per-stage device time from timestamp queries).
 2. with --cpu also `sphere bench model --backend cpu --weights <same>` (the Rust CPU
-   backend; RAYON_NUM_THREADS=THREADS), as an extra column.
+   backend; RAYON_NUM_THREADS=THREADS), as an extra column; with --portable also the
+   engine with SPHERE_NO_SUBGROUPS=1 (the kernels that need no subgroup operations,
+   i.e. what a device without them runs), as another.
 3. `tools/bench_torch.py --config CONFIG --weights <same> --threads THREADS --json`
    (torch CPU, same machine).
 Then a table: stage | engine ms | torch ms | speed ratio (torch ms / engine ms: > 1
@@ -90,6 +93,8 @@ def main():
     ap.add_argument("--torch-runs", type=int, default=3, help="torch timed runs")
     ap.add_argument("--cpu", action="store_true", help="also the engine's --backend cpu")
     ap.add_argument("--backend", default="auto", help="engine backend for the main column")
+    ap.add_argument("--portable", action="store_true",
+                    help="also the engine without subgroup kernels (SPHERE_NO_SUBGROUPS=1)")
     ap.add_argument("--bin", default=None)
     ap.add_argument("--out", default=os.path.join(ROOT, "out", "bench"))
     ap.add_argument("--markdown", action="store_true", help="print a markdown table")
@@ -110,6 +115,13 @@ def main():
         cpu = run_json([sphere, "bench", "model", "--config", a.config, "--backend", "cpu",
                         "--weights", w, "--runs", str(a.runs), "--json"], env,
                        os.path.join(a.out, f"engine-cpu-{tag}.json"))
+    port = None
+    if a.portable:
+        penv = dict(env)
+        penv["SPHERE_NO_SUBGROUPS"] = "1"
+        port = run_json([sphere, "bench", "model", "--config", a.config, "--backend", a.backend,
+                         "--weights", w, "--runs", str(a.runs), "--json"], penv,
+                        os.path.join(a.out, f"engine-portable-{tag}.json"))
     py = os.environ.get("SPHERE_TORCH_PYTHON", os.path.join(ROOT, ".venv-ref", "bin", "python"))
     tor = run_json([py, os.path.join(ROOT, "tools", "bench_torch.py"), "--config", a.config,
                     "--weights", w, "--threads", str(a.threads), "--runs", str(a.torch_runs),
@@ -118,6 +130,7 @@ def main():
 
     es, ts = stage_map(eng), stage_map(tor)
     cs = stage_map(cpu) if cpu else {}
+    ps = stage_map(port) if port else {}
     stages = [s["stage"] for s in eng["stages"]]
     missing = set(ts) ^ set(stages)
     if missing:
@@ -126,24 +139,29 @@ def main():
     head = ["stage", "engine ms", "torch ms", "torch/engine"]
     if cpu:
         head += ["engine cpu ms", "torch/cpu"]
+    if port:
+        head += ["portable ms", "torch/portable"]
     rows = []
 
     def ratio(t, e):
         return f"{t / e:.2f}x" if e and e > 0 else "-"
 
-    def row(name, e, t, c=None):
+    def row(name, e, t, c=None, p=None):
         r = [name, f"{e * 1e3:.1f}", f"{t * 1e3:.1f}", ratio(t, e)]
         if cpu:
             r += [f"{c * 1e3:.1f}", ratio(t, c)]
+        if port:
+            r += [f"{p * 1e3:.1f}", ratio(t, p)]
         return r
 
     for s in stages:
-        rows.append(row(s, es.get(s, 0.0), ts.get(s, 0.0), cs.get(s, 0.0)))
+        rows.append(row(s, es.get(s, 0.0), ts.get(s, 0.0), cs.get(s, 0.0), ps.get(s, 0.0)))
     rows.append(row("**sum of stages**" if a.markdown else "sum of stages",
-                    sum(es.values()), sum(ts.values()), sum(cs.values())))
+                    sum(es.values()), sum(ts.values()), sum(cs.values()), sum(ps.values())))
     rows.append(row("**median wall per frame**" if a.markdown else "median wall per frame",
                     eng["median_seconds"], tor["median_seconds"],
-                    cpu["median_seconds"] if cpu else None))
+                    cpu["median_seconds"] if cpu else None,
+                    port["median_seconds"] if port else None))
 
     print(f"config {a.config}, {a.threads} thread(s); engine: {eng['backend']} "
           f"({os.path.relpath(sphere, ROOT)}, runs {eng['runs']}); torch: {tor['backend']} "

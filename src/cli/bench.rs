@@ -117,6 +117,14 @@ fn matmul_case(n: usize) -> anyhow::Result<Case> {
     })
 }
 
+/// A `/proc/self/status` field in bytes (Linux), e.g. "VmHWM" (peak resident set).
+fn proc_status_bytes(field: &str) -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with(field))?;
+    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib * 1024)
+}
+
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     v[v.len() / 2]
@@ -260,6 +268,9 @@ fn bench_model(args: &ModelBenchArgs) -> anyhow::Result<()> {
             "planned_activation_bytes": memory.map(|m| m.0),
             "naive_activation_bytes": memory.map(|m| m.1),
             "weight_bytes": memory.map(|m| m.2),
+            // On a software adapter device memory is host memory: the process's peak
+            // resident set bounds what the run really used (weights on the host included).
+            "peak_rss_bytes": proc_status_bytes("VmHWM"),
         });
         println!("{}", serde_json::to_string_pretty(&out)?);
         return Ok(());
@@ -310,6 +321,12 @@ fn bench_model(args: &ModelBenchArgs) -> anyhow::Result<()> {
             mib(naive),
             mib(weights),
             mib(planned + weights)
+        );
+    }
+    if let Some(peak) = proc_status_bytes("VmHWM") {
+        println!(
+            "process peak resident set {:.1} MiB (includes device memory on a software adapter)",
+            peak as f64 / (1 << 20) as f64
         );
     }
     Ok(())
