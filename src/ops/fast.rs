@@ -85,16 +85,49 @@ fn epilogue(m: usize, n: usize, mut c: Vec<f32>, bias: Option<&[f32]>, relu: boo
     HostTensor::f32(&[m, n], c)
 }
 
+/// Row `row` (= input channel and tap `((ic * kd + a) * kh + b) * kw + c`) of the
+/// im2col matrix for output positions `p0..p0 + dst.len()`, zero where the tap falls in
+/// the padding. Walks the positions in runs along the last axis.
+fn im2col_row(g: &super::conv::Geom, xv: &[f32], row: usize, p0: usize, dst: &mut [f32]) {
+    let [id, ih, iw] = g.i;
+    let [_, oh, ow] = g.o;
+    let [kd, kh, kw] = g.k;
+    let (c, rest) = (row % kw, row / kw);
+    let (b, rest) = (rest % kh, rest / kh);
+    let (a, ic) = (rest % kd, rest / kd);
+    let mut j = 0;
+    while j < dst.len() {
+        let p = p0 + j;
+        let (z, yy, x0) = (p / (oh * ow), (p / ow) % oh, p % ow);
+        let run = (ow - x0).min(dst.len() - j);
+        let seg = &mut dst[j..j + run];
+        let iz = (z * g.s[0] + a) as isize - g.p[0] as isize;
+        let iy = (yy * g.s[1] + b) as isize - g.p[1] as isize;
+        if iz < 0 || iy < 0 || iz as usize >= id || iy as usize >= ih {
+            seg.fill(0.0);
+        } else {
+            let base = ((ic * id + iz as usize) * ih + iy as usize) * iw;
+            let src = &xv[base..base + iw];
+            for (t, v) in seg.iter_mut().enumerate() {
+                let ix = ((x0 + t) * g.s[2] + c) as isize - g.p[2] as isize;
+                *v = if ix >= 0 && (ix as usize) < iw {
+                    src[ix as usize]
+                } else {
+                    0.0
+                };
+            }
+        }
+        j += run;
+    }
+}
+
 /// Convolution through im2col + GEMM, same epilogue as the reference.
 pub fn conv(op: &Conv, x: &HostTensor, residual: Option<&HostTensor>) -> HostTensor {
     let g = op.geom(&x.shape).expect("shape checked by the graph");
     let out_shape = op.out_shape(&x.shape).expect("checked");
-    let [id, ih, iw] = g.i;
-    let [od, oh, ow] = g.o;
-    let [kd, kh, kw] = g.k;
-    let taps = kd * kh * kw;
+    let taps = g.k.iter().product::<usize>();
     let kdim = g.ic * taps;
-    let npos = od * oh * ow;
+    let npos = g.o.iter().product::<usize>();
     let xv = x.as_f32();
     let w = op.weight.as_f32(); // [OC, IC * taps], row-major already
     let mut y = vec![0.0f32; g.oc * npos];
@@ -104,38 +137,22 @@ pub fn conv(op: &Conv, x: &HostTensor, residual: Option<&HostTensor>) -> HostTen
     } else {
         let chunk = (CHUNK_VALUES / kdim.max(1)).clamp(64, npos.max(64));
         let mut col = vec![0.0f32; kdim * chunk.min(npos)];
+        let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
         let mut p0 = 0;
         while p0 < npos {
             let n = chunk.min(npos - p0);
-            for ic in 0..g.ic {
-                for a in 0..kd {
-                    for b in 0..kh {
-                        for c in 0..kw {
-                            let row = ((ic * kd + a) * kh + b) * kw + c;
-                            let dst = &mut col[row * n..(row + 1) * n];
-                            for (j, v) in dst.iter_mut().enumerate() {
-                                let p = p0 + j;
-                                let (z, yy, xx) = (p / (oh * ow), (p / ow) % oh, p % ow);
-                                let iz = (z * g.s[0] + a) as isize - g.p[0] as isize;
-                                let iy = (yy * g.s[1] + b) as isize - g.p[1] as isize;
-                                let ix = (xx * g.s[2] + c) as isize - g.p[2] as isize;
-                                *v = if iz >= 0
-                                    && iy >= 0
-                                    && ix >= 0
-                                    && (iz as usize) < id
-                                    && (iy as usize) < ih
-                                    && (ix as usize) < iw
-                                {
-                                    xv[((ic * id + iz as usize) * ih + iy as usize) * iw
-                                        + ix as usize]
-                                } else {
-                                    0.0
-                                };
-                            }
+            // Rows of the column matrix (one per input channel and tap), split over
+            // the threads.
+            let per = kdim.div_ceil(threads);
+            std::thread::scope(|scope| {
+                for (t, rows) in col[..kdim * n].chunks_mut(per * n).enumerate() {
+                    scope.spawn(move || {
+                        for (i, dst) in rows.chunks_mut(n).enumerate() {
+                            im2col_row(&g, xv, t * per + i, p0, dst);
                         }
-                    }
+                    });
                 }
-            }
+            });
             sgemm(g.oc, kdim, n, w, &col[..kdim * n], &mut y[p0..], npos);
             p0 += n;
         }

@@ -277,8 +277,18 @@ impl HeadSplat {
         };
         let mut feat = vec![0.0f32; c_n];
         let (x0, x1, lx) = source(a, u, x_n);
+        let mut gsum = vec![0.0f32; n_n];
+        let mut column: Vec<usize> = Vec::with_capacity(list.len());
         for b in 0..yo {
             let (y0, y1, ly) = source(b, u, y_n);
+            // The Gaussians whose cube spans this column's y (splat_one's own test on
+            // that axis, so the sums keep their terms and order).
+            let cy = (b as f32 + 0.5) / u as f32;
+            column.clear();
+            column.extend(list.iter().copied().filter(|&k| {
+                let p = &gv[k * GAUSSIAN_LEN..(k + 1) * GAUSSIAN_LEN];
+                !((cy - p[1]).abs() > 3.0 * p[3].max(p[4]).max(p[5]))
+            }));
             for d in 0..zo {
                 let (z0, z1, lz) = source(d, u, z_n);
                 let lerp = |p: f32, q: f32, l: f32| p * (1.0 - l) + q * l;
@@ -301,9 +311,9 @@ impl HeadSplat {
                     (b as f32 + 0.5) / u as f32,
                     (d as f32 + 0.5) / u as f32,
                 ];
-                let mut gsum = vec![0.0f32; n_n];
+                gsum.fill(0.0);
                 if self.with_gaussians {
-                    for &i in list {
+                    for &i in &column {
                         let p = &gv[i * GAUSSIAN_LEN..(i + 1) * GAUSSIAN_LEN];
                         splat_one(
                             p,
