@@ -28,6 +28,8 @@ fn conv_fast_path_matches_the_reference() {
         (3, 8, vec![37, 53], 7, 2, 3),
         (13, 9, vec![31, 29], 3, 2, 1),
         (8, 16, vec![16, 16], 1, 1, 0),
+        // 160 x 27 rows: two im2col chunks (970 + 317 positions), split mid-row.
+        (160, 5, vec![9, 11, 13], 3, 1, 1),
     ] {
         let mut wshape = vec![oc, ic];
         wshape.extend(std::iter::repeat_n(k, dims.len()));
