@@ -37,6 +37,8 @@ struct Params {
 // main_k3s1: input rows start on multiples of 4, padding 1 and output width = input
 // width, so a thread's 4 central inputs are one aligned vec4.
 override ALIGNED: bool = false;
+// main_k1: a stride-1 1x1 conv whose spatial axes the op flattened into one.
+override FLAT: bool = false;
 
 // The 16 accumulator rows (output channels) x 4 columns (outputs along the last axis),
 // a struct passed by value so that it stays in registers.
@@ -228,8 +230,19 @@ fn main_k1(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: 
     for (var ci = 0u; ci < params.ic; ci++) {
         let row = vec2<u32>((params.ic0 + ci) * plane + offset, 1u);
         var xv: vec4<f32>;
+        let f = row.x + p.x0;
         if (ALIGNED) {
-            xv = x4[(row.x + p.x0) / 4u];
+            xv = x4[f / 4u];
+        } else if (FLAT && f / 4u + 1u < arrayLength(&x4)) {
+            // Rows of a flattened 1x1 conv start off a multiple of 4 by the same amount
+            // for every thread: two aligned vec4s and a uniform shift.
+            let lo = x4[f / 4u];
+            let hi = x4[f / 4u + 1u];
+            let m = f % 4u;
+            xv = select(select(select(lo, vec4<f32>(lo.yzw, hi.x), m == 1u),
+                               vec4<f32>(lo.zw, hi.xy), m == 2u),
+                        vec4<f32>(lo.w, hi.xyz), m == 3u);
+            // Positions past the row's end read the next row; they are not stored.
         } else {
             xv = vec4<f32>(x_at(row, i0), x_at(row, i0 + sw), x_at(row, i0 + 2 * sw),
                            x_at(row, i0 + 3 * sw));

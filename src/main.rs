@@ -37,6 +37,13 @@ enum Command {
 }
 
 fn main() -> anyhow::Result<()> {
+    // One knob for the cpu backend's threads: the GEMM crate reads its own variable
+    // once, so pass ours on before any thread starts.
+    if let Ok(n) = std::env::var(sphere::ops::fast::THREADS_ENV) {
+        if std::env::var_os("MATMUL_NUM_THREADS").is_none() {
+            std::env::set_var("MATMUL_NUM_THREADS", n);
+        }
+    }
     let cli = Cli::parse();
     match &cli.command {
         Command::Complete(args) => cli::complete::run_cli(args),

@@ -9,7 +9,7 @@
    --json` with LP_NUM_THREADS=THREADS (llvmpipe's thread count): random weights, and
    that run's JSON is the engine side (per-stage device time from timestamp queries).
 2. with --cpu also `sphere bench model --backend cpu --weights <same>` (the Rust CPU
-   backend; RAYON_NUM_THREADS=THREADS), as an extra column; with --portable also the
+   backend; SPHERE_CPU_THREADS=THREADS), as an extra column; with --portable also the
    engine with SPHERE_NO_SUBGROUPS=1 (the kernels that need no subgroup operations,
    i.e. what a device without them runs), as another.
 3. `tools/bench_torch.py --config CONFIG --weights <same> --threads THREADS --json`
@@ -57,7 +57,7 @@ def pick_binary(explicit):
 def engine_env(threads):
     env = dict(os.environ)
     env["LP_NUM_THREADS"] = str(threads)
-    env["RAYON_NUM_THREADS"] = str(threads)
+    env["SPHERE_CPU_THREADS"] = str(threads)  # the cpu backend (and its GEMM)
     env.setdefault("XDG_RUNTIME_DIR", "/tmp/xdg")
     os.makedirs(env["XDG_RUNTIME_DIR"], exist_ok=True)
     return env

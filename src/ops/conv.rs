@@ -363,6 +363,7 @@ impl Conv {
                                 })
                                 .bind(Bind::Input { input: 0, part: pi })
                                 .constant("ALIGNED", aligned as u8 as f64)
+                                .constant("FLAT", pointwise as u8 as f64)
                                 .threads((blocks * per_block) as u64),
                         );
                     }

@@ -5,6 +5,19 @@
 use super::conv::Conv;
 use crate::tensor::HostTensor;
 
+/// Environment variable capping the cpu backend's threads (default: every core).
+pub const THREADS_ENV: &str = "SPHERE_CPU_THREADS";
+
+/// Threads the cpu backend's own loops use: `SPHERE_CPU_THREADS`, else every core.
+/// (The GEMM crate reads `MATMUL_NUM_THREADS`; the binary sets it from the same value.)
+pub fn threads() -> usize {
+    std::env::var(THREADS_ENV)
+        .ok()
+        .and_then(|v| v.trim().parse::<usize>().ok())
+        .filter(|&n| n > 0)
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+}
+
 /// Largest im2col chunk, in f32 values (16 MiB).
 const CHUNK_VALUES: usize = 4 << 20;
 
@@ -137,7 +150,7 @@ pub fn conv(op: &Conv, x: &HostTensor, residual: Option<&HostTensor>) -> HostTen
     } else {
         let chunk = (CHUNK_VALUES / kdim.max(1)).clamp(64, npos.max(64));
         let mut col = vec![0.0f32; kdim * chunk.min(npos)];
-        let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let threads = threads();
         let mut p0 = 0;
         while p0 < npos {
             let n = chunk.min(npos - p0);

@@ -193,7 +193,7 @@ impl HeadSplat {
     /// The cpu backend: x-planes in parallel, each visiting only the Gaussians whose
     /// cube spans its x (anchor order kept, so the sums are the reference's bit for bit).
     pub fn cpu_fast(&self, f: &HostTensor, g: &HostTensor, e: &HostTensor) -> Vec<HostTensor> {
-        let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let threads = super::fast::threads();
         self.cpu_planes(f, g, e, threads, true)
     }
 
