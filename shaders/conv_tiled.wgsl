@@ -1,15 +1,20 @@
-// Direct convolution over three spatial axes, register-blocked, with the weights
-// shared through the subgroup: every thread of a workgroup works on the same block of
-// 8 output channels, and computes 8 channels x 4 consecutive outputs along the last
-// axis (32 accumulators). Per input tap a thread loads its 4 input values and ONE
-// weight (lane i of the subgroup loads channel i of the block), then takes the 8
-// weights of the block from lanes 0..7 by subgroupBroadcast. On SIMD-lane hardware
-// (llvmpipe, where a subgroup is the 8 lanes of one vector and a storage load is a
-// per-lane gather) this cuts the loads per multiply-add 2.5x against conv.wgsl.
-// Needs subgroups of at least 8 invocations; the op falls back to conv.wgsl otherwise.
-// Weights are laid out [IC, kd, kh, kw, OC8] (OC8 = output channels rounded up to 8).
-// The fused epilogue is y = relu(conv(x) + bias + residual), as in conv.wgsl; input
-// channel parts after the first accumulate onto the output.
+// Direct convolution over three spatial axes, register-blocked, weights shared through
+// the subgroup (see src/ops/conv.rs). A launch covers `blocks` blocks of 16 output
+// channels; every workgroup works on one block, each thread on its 16 channels x 4
+// consecutive outputs along the last axis (64 accumulators).
+//
+// Per input tap a thread loads its 4 inputs and two weights: lane i of the subgroup
+// takes channels i and 8 + i from the uniform array `w`, the other lanes get them by
+// subgroupBroadcast. On llvmpipe (a subgroup is the 8 lanes of one SIMD vector) a
+// storage load is a loop over the lanes with a bounds check each, a uniform load one
+// vector gather, a broadcast a register shuffle: this is where the loads are cheap.
+// Needs subgroups of at least 8 invocations, all of them active through the loops
+// (threads past the last position run on a clamped one and store nothing); the op falls
+// back to conv.wgsl otherwise.
+//
+// `w` holds [blocks, IC chunk, kd, kh, kw, 16], 64 KiB. The fused epilogue is
+// y = relu(conv(x) + bias + residual), as in conv.wgsl; input-channel chunks and parts
+// after the first accumulate onto the output and only the last applies the epilogue.
 #include "common.wgsl"
 
 struct Params {
@@ -37,19 +42,22 @@ struct Params {
 // main_k3s1: input rows start on multiples of 4, padding 1 and output width = input
 // width, so a thread's 4 central inputs are one aligned vec4.
 override ALIGNED: bool = false;
-// main_k1: a stride-1 1x1 conv whose spatial axes the op flattened into one.
-override FLAT: bool = false;
 
 // The 16 accumulator rows (output channels) x 4 columns (outputs along the last axis),
 // a struct passed by value so that it stays in registers.
-struct Acc { a0: vec4<f32>, a1: vec4<f32>, a2: vec4<f32>, a3: vec4<f32>, a4: vec4<f32>, a5: vec4<f32>, a6: vec4<f32>, a7: vec4<f32>, a8: vec4<f32>, a9: vec4<f32>, a10: vec4<f32>, a11: vec4<f32>, a12: vec4<f32>, a13: vec4<f32>, a14: vec4<f32>, a15: vec4<f32> }
+struct Acc {
+    a0: vec4<f32>, a1: vec4<f32>, a2: vec4<f32>, a3: vec4<f32>,
+    a4: vec4<f32>, a5: vec4<f32>, a6: vec4<f32>, a7: vec4<f32>,
+    a8: vec4<f32>, a9: vec4<f32>, a10: vec4<f32>, a11: vec4<f32>,
+    a12: vec4<f32>, a13: vec4<f32>, a14: vec4<f32>, a15: vec4<f32>,
+}
 
 fn zero_acc() -> Acc {
     let z = vec4<f32>(0.0);
     return Acc(z, z, z, z, z, z, z, z, z, z, z, z, z, z, z, z);
 }
 
-// One kernel tap: acc.a[o] += w[o] * xv, the 16 weights taken from lanes 0..7 of wl / wh.
+// One kernel tap: acc.a<o> += w[o] * xv, the 16 weights taken from lanes 0..7 of wl / wh.
 fn tap(acc_in: Acc, xv: vec4<f32>, wl: f32, wh: f32) -> Acc {
     var acc = acc_in;
     acc.a0 += subgroupBroadcast(wl, 0u) * xv;
@@ -230,19 +238,8 @@ fn main_k1(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: 
     for (var ci = 0u; ci < params.ic; ci++) {
         let row = vec2<u32>((params.ic0 + ci) * plane + offset, 1u);
         var xv: vec4<f32>;
-        let f = row.x + p.x0;
         if (ALIGNED) {
-            xv = x4[f / 4u];
-        } else if (FLAT && f / 4u + 1u < arrayLength(&x4)) {
-            // Rows of a flattened 1x1 conv start off a multiple of 4 by the same amount
-            // for every thread: two aligned vec4s and a uniform shift.
-            let lo = x4[f / 4u];
-            let hi = x4[f / 4u + 1u];
-            let m = f % 4u;
-            xv = select(select(select(lo, vec4<f32>(lo.yzw, hi.x), m == 1u),
-                               vec4<f32>(lo.zw, hi.xy), m == 2u),
-                        vec4<f32>(lo.w, hi.xyz), m == 3u);
-            // Positions past the row's end read the next row; they are not stored.
+            xv = x4[(row.x + p.x0) / 4u];
         } else {
             xv = vec4<f32>(x_at(row, i0), x_at(row, i0 + sw), x_at(row, i0 + 2 * sw),
                            x_at(row, i0 + 3 * sw));

@@ -1,11 +1,16 @@
 //! 2D and 3D convolution with a fused epilogue: bias (folded BatchNorm), optional
 //! residual add, optional ReLU — `y = relu(conv(x) + b + r)`.
 //!
-//! Both dimensionalities run one kernel (shaders/conv.wgsl) over three spatial axes;
-//! a 2D convolution is a 3D one with depth 1. Weights are re-laid out at build time to
-//! `[IC, kd, kh, kw, OC4]` (output channels fastest, padded to a multiple of 4) so a
-//! thread loads the weights of 4 output channels as one vec4. Each thread computes
-//! 4 output channels x 4 consecutive outputs along the last axis.
+//! Both dimensionalities run over three spatial axes; a 2D convolution is a 3D one with
+//! depth 1. Two kernels, chosen by what the device offers (`DeviceCaps`):
+//! - shaders/conv_tiled.wgsl with subgroups: blocks of 16 output channels per workgroup,
+//!   weights in a 64 KiB uniform array re-laid out at build time per launch as
+//!   `[blocks, IC chunk, kd, kh, kw, 16]`, shared through subgroupBroadcast. Entry
+//!   points for width-3 stride-1 kernels (`main_k3s1`), 1x1 kernels (`main_k1`, stride-1
+//!   ones flattened to one axis) and any other (`main`).
+//! - shaders/conv.wgsl otherwise: weights `[IC, kd, kh, kw, OC4]` (output channels
+//!   fastest, padded to a multiple of 4) as vec4 storage loads, 4 output channels x 4
+//!   consecutive outputs per thread; 1x1 stride-1 convs as one GEMM (pointwise.wgsl).
 //!
 //! Large tensors: input parts (ranges of input channels) are summed into the output
 //! by successive launches; output parts (ranges of output channels) launch separately.
@@ -363,7 +368,6 @@ impl Conv {
                                 })
                                 .bind(Bind::Input { input: 0, part: pi })
                                 .constant("ALIGNED", aligned as u8 as f64)
-                                .constant("FLAT", pointwise as u8 as f64)
                                 .threads((blocks * per_block) as u64),
                         );
                     }
