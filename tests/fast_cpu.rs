@@ -74,12 +74,13 @@ fn matmul_and_linear_fast_path_match_the_reference() {
 #[test]
 fn head_fast_path_equals_the_reference_bit_for_bit() {
     let (op, ins) = common::head_case(16, 10, [4.0, 3.0, 1.5]);
-    let Op::HeadSplat(head) = op else {
+    let Op::HeadSplat(head) = &op else {
         unreachable!()
     };
     let [f, gauss, f_exp] = [&ins[0], &ins[1], &ins[2]];
     let want = head.cpu(f, gauss, f_exp);
-    let got = head.cpu_fast(f, gauss, f_exp);
+    // What the cpu backend runs for the node.
+    let got = op.cpu_fast(&[f, gauss, f_exp]);
     assert_eq!(got, want);
     let touched = want[3].as_f32().iter().filter(|v| **v != 0.0).count();
     println!("{touched} of {} V_gauss values are non-zero", want[3].len());

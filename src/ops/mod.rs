@@ -310,9 +310,11 @@ impl Op {
     }
 
     /// The cpu backend's implementation: the SIMD GEMM fast path for convolutions and
-    /// matrix products, the reference elsewhere.
+    /// matrix products, the head over all threads with its Gaussians filtered per plane
+    /// (same sums as the reference), the reference elsewhere.
     pub fn cpu_fast(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
         match self {
+            Op::HeadSplat(h) => h.cpu_fast(ins[0], ins[1], ins[2]),
             Op::Conv(c) => vec![fast::conv(c, ins[0], ins.get(1).copied())],
             Op::MatMul => vec![fast::matmul(ins[0], ins[1], None, false)],
             Op::Linear(l) => vec![fast::linear(ins[0], &l.weight, l.bias.as_deref(), l.relu)],
