@@ -107,9 +107,9 @@ fn conv2d_any_kernel_stride_padding() {
         (4, 9, 16, 16, 3, 2, 1), // stride 2
         (16, 16, 24, 77, 3, 1, 1),
         (3, 4, 9, 11, 5, 3, 0),
-        (120, 3, 5, 8, 3, 1, 1),   // 2 input-channel chunks of the tiled kernel, aligned rows
-        (7, 18, 6, 9, 3, 1, 0),    // width 3, stride 1, no padding; 2 channel blocks
-        (8, 33, 4, 12, 1, 1, 0),   // 1x1 on 48 positions (vec4 rows), 3 channel blocks
+        (120, 3, 5, 8, 3, 1, 1), // 2 input-channel chunks of the tiled kernel, aligned rows
+        (7, 18, 6, 9, 3, 1, 0),  // width 3, stride 1, no padding; 2 channel blocks
+        (8, 33, 4, 12, 1, 1, 0), // 1x1 on 48 positions (vec4 rows), 3 channel blocks
     ] {
         let conv = Conv::new(
             random_tensor(&[oc, ic, k, k], 12),

@@ -182,7 +182,8 @@ def main():
     pa, wb = eng.get("planned_activation_bytes"), eng.get("weight_bytes")
     dev = None if pa is None or wb is None else pa + wb
     print(f"memory: engine planned device {mib(dev)} (activations {mib(pa)} planned, "
-          f"{mib(eng.get('naive_activation_bytes'))} naive; weights {mib(wb)}); "
+          f"{mib(eng.get('naive_activation_bytes'))} naive; weights {mib(wb)}), engine process "
+          f"peak RSS {mib(eng.get('peak_rss_bytes'))}; "
           f"torch peak RSS {mib(tor['peak_rss_bytes'])} "
           f"({mib(tor['peak_rss_bytes'] - tor['rss_before_forward_bytes'])} above the "
           f"{mib(tor['rss_before_forward_bytes'])} before the first forward)")

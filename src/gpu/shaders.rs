@@ -20,7 +20,10 @@ pub const SOURCES: &[(&str, &str)] = &[
         include_str!("../../shaders/matmul_vec4.wgsl"),
     ),
     ("conv.wgsl", include_str!("../../shaders/conv.wgsl")),
-    ("conv_tiled.wgsl", include_str!("../../shaders/conv_tiled.wgsl")),
+    (
+        "conv_tiled.wgsl",
+        include_str!("../../shaders/conv_tiled.wgsl"),
+    ),
     (
         "pointwise.wgsl",
         include_str!("../../shaders/pointwise.wgsl"),

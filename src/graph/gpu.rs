@@ -246,7 +246,9 @@ impl GpuExecutor {
                         return Err(op_error(
                             &graph,
                             n,
-                            format!("a binding of {size} bytes exceeds the device limit of {limit}"),
+                            format!(
+                                "a binding of {size} bytes exceeds the device limit of {limit}"
+                            ),
                         ));
                     }
                     resources.push((buffer_loc, size));

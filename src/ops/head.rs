@@ -287,7 +287,8 @@ impl HeadSplat {
             column.clear();
             column.extend(list.iter().copied().filter(|&k| {
                 let p = &gv[k * GAUSSIAN_LEN..(k + 1) * GAUSSIAN_LEN];
-                !((cy - p[1]).abs() > 3.0 * p[3].max(p[4]).max(p[5]))
+                let outside = (cy - p[1]).abs() > 3.0 * p[3].max(p[4]).max(p[5]);
+                !outside
             }));
             for d in 0..zo {
                 let (z0, z1, lz) = source(d, u, z_n);
