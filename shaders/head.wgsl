@@ -8,16 +8,9 @@
 // the SIMD lanes): the LayerNorm and linear parameters come from a uniform array, the
 // Gaussian table and F_exp are read as vec4s.
 #include "common.wgsl"
+#include "head_params.wgsl"
 #include "trilinear.wgsl"
 
-struct Params {
-    c: u32, x: u32, y: u32, z: u32,
-    u: u32, n: u32, degree: u32, k: u32,
-    tx: u32, ty: u32, tz: u32,
-    eps: f32, with_gaussians: u32, keep_logits: u32,
-}
-
-const TILE: u32 = 8u;
 const MAX_C: u32 = 256u;
 const MAX_N: u32 = 32u;
 

@@ -5,15 +5,8 @@
 // instead of 11 scalar ones, and the quaternion -> matrix step done once, not per voxel).
 // `bins` holds the table ([K, 16] f32 bits) followed by the tile lists ([tiles, K + 1]).
 #include "common.wgsl"
+#include "head_params.wgsl"
 
-struct Params {
-    c: u32, x: u32, y: u32, z: u32,
-    u: u32, n: u32, degree: u32, k: u32,
-    tx: u32, ty: u32, tz: u32,
-    eps: f32, with_gaussians: u32, keep_logits: u32,
-}
-
-const TILE: u32 = 8u;
 
 @group(0) @binding(0) var<uniform> params: Params;
 @group(0) @binding(1) var<storage, read> gauss: array<f32>;   // [K, 11]

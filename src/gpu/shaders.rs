@@ -53,6 +53,10 @@ pub const SOURCES: &[(&str, &str)] = &[
     ("head.wgsl", include_str!("../../shaders/head.wgsl")),
     ("head_bin.wgsl", include_str!("../../shaders/head_bin.wgsl")),
     (
+        "head_params.wgsl",
+        include_str!("../../shaders/head_params.wgsl"),
+    ),
+    (
         "render_mesh.wgsl",
         include_str!("../../shaders/render_mesh.wgsl"),
     ),

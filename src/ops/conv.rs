@@ -52,6 +52,20 @@ pub(crate) struct Geom {
     pub p: [usize; 3],
 }
 
+impl Geom {
+    /// The geometry words both kernels' `Params` start with: IC, the input's 3 axes,
+    /// OC, the output's 3 axes, kernel, stride and padding per axis.
+    fn words(&self, ic: usize, oc: usize) -> Vec<u32> {
+        let mut w = vec![ic as u32];
+        w.extend(self.i.map(|v| v as u32));
+        w.push(oc as u32);
+        for a in [self.o, self.k, self.s, self.p] {
+            w.extend(a.map(|v| v as u32));
+        }
+        w
+    }
+}
+
 impl Conv {
     /// A conv with the same stride and padding on every axis.
     pub fn new(weight: HostTensor, bias: Option<Vec<f32>>, stride: usize, padding: usize) -> Self {
@@ -224,17 +238,16 @@ impl Conv {
             .threads(g.oc.div_ceil(4) as u64 * (npos / 4) as u64)
     }
 
-    /// Weights of input channels `ics` and output channels `ocs` as `[IC, kd, kh, kw, OCn]`,
-    /// output channels padded with zeros to a multiple of `block`.
+    /// Weights of input channels `ics` and output channels `ocs` as `[IC, kd, kh, kw, OC4]`
+    /// (conv.wgsl), output channels padded with zeros to a multiple of 4.
     fn pack_weights(
         &self,
         g: &Geom,
         ics: std::ops::Range<usize>,
         ocs: std::ops::Range<usize>,
-        block: usize,
     ) -> Vec<f32> {
         let taps = g.k[0] * g.k[1] * g.k[2];
-        let oc4 = ocs.len().div_ceil(block) * block;
+        let oc4 = ocs.len().div_ceil(4) * 4;
         let w = self.weight.as_f32();
         let mut packed = vec![0.0f32; ics.len() * taps * oc4];
         for (li, ic) in ics.clone().enumerate() {
@@ -327,24 +340,8 @@ impl Conv {
                                 }
                             }
                         }
-                        let params = [
-                            n_ic as u32,
-                            g.i[0] as u32,
-                            g.i[1] as u32,
-                            g.i[2] as u32,
-                            ocs.len() as u32,
-                            g.o[0] as u32,
-                            g.o[1] as u32,
-                            g.o[2] as u32,
-                            g.k[0] as u32,
-                            g.k[1] as u32,
-                            g.k[2] as u32,
-                            g.s[0] as u32,
-                            g.s[1] as u32,
-                            g.s[2] as u32,
-                            g.p[0] as u32,
-                            g.p[1] as u32,
-                            g.p[2] as u32,
+                        let mut params = g.words(n_ic, ocs.len());
+                        params.extend([
                             (b0 * TILE_OC) as u32,
                             ic0 as u32,
                             blocks as u32,
@@ -353,7 +350,7 @@ impl Conv {
                             last as u32,
                             (last && self.relu) as u32,
                             (last && self.residual) as u32,
-                        ];
+                        ]);
                         out.push(
                             Launch::new("conv_tiled.wgsl", entry, &params)
                                 .bind(Bind::Input { input: 0, part: pi })
@@ -392,10 +389,9 @@ impl Conv {
         if pointwise && x.is_single() && y.is_single() && g.ic % 4 == 0 && npos % 4 == 0 {
             return Ok(vec![self.pointwise_launch(&g, npos)]);
         }
-        let (tiled, block) = (false, 4);
         let mut out = Vec::new();
         for (po, ocs) in y.parts.iter().enumerate() {
-            let oc4 = ocs.len().div_ceil(block) * block;
+            let oc4 = ocs.len().div_ceil(4) * 4;
             let mut bias = vec![0.0f32; oc4];
             if let Some(b) = &self.bias {
                 bias[..ocs.len()].copy_from_slice(&b[ocs.clone()]);
@@ -404,52 +400,23 @@ impl Conv {
             let n_in = x.parts.len();
             for (pi, ics) in x.parts.iter().enumerate() {
                 let last = pi + 1 == n_in;
-                let mut params = vec![
-                    ics.len() as u32,
-                    g.i[0] as u32,
-                    g.i[1] as u32,
-                    g.i[2] as u32,
-                    ocs.len() as u32,
-                    g.o[0] as u32,
-                    g.o[1] as u32,
-                    g.o[2] as u32,
-                    g.k[0] as u32,
-                    g.k[1] as u32,
-                    g.k[2] as u32,
-                    g.s[0] as u32,
-                    g.s[1] as u32,
-                    g.s[2] as u32,
-                    g.p[0] as u32,
-                    g.p[1] as u32,
-                    g.p[2] as u32,
-                    oc4 as u32,
-                ];
-                // Threads per channel block, whole workgroups (conv_tiled.wgsl).
-                let per_block = (g.o[0] * g.o[1] * g.o[2].div_ceil(4))
-                    .next_multiple_of(super::launch::WORKGROUP_SIZE as usize);
-                if tiled {
-                    params.push(per_block as u32);
-                }
+                let mut params = g.words(ics.len(), ocs.len());
                 params.extend([
+                    oc4 as u32,
                     (pi > 0) as u32,                // accumulate onto the output
                     last as u32,                    // apply the epilogue
                     (last && self.relu) as u32,     // relu
                     (last && self.residual) as u32, // residual
                 ]);
-                let packed = self.pack_weights(&g, ics.clone(), ocs.clone(), block);
+                let packed = self.pack_weights(&g, ics.clone(), ocs.clone());
                 let residual = if self.residual {
                     Bind::Input { input: 1, part: po }
                 } else {
                     Bind::Const(Arc::new(vec![0u8; 16]))
                 };
-                let (shader, threads) = if tiled {
-                    ("conv_tiled.wgsl", (oc4 / 8 * per_block) as u64)
-                } else {
-                    let per_block = (g.o[0] * g.o[1] * g.o[2].div_ceil(4)) as u64;
-                    ("conv.wgsl", (oc4 / 4) as u64 * per_block)
-                };
+                let threads = (oc4 / 4) as u64 * (g.o[0] * g.o[1] * g.o[2].div_ceil(4)) as u64;
                 out.push(
-                    Launch::new(shader, "main", &params)
+                    Launch::new("conv.wgsl", "main", &params)
                         .bind(Bind::Input { input: 0, part: pi })
                         .bind(Bind::Const(Arc::new(
                             bytemuck::cast_slice(&packed).to_vec(),

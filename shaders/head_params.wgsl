@@ -1,0 +1,10 @@
+// The uniform parameters of the voxel head's two passes (head_bin.wgsl, head.wgsl), as
+// src/ops/head.rs writes them, and the output tile edge of the Gaussian bins.
+struct Params {
+    c: u32, x: u32, y: u32, z: u32,
+    u: u32, n: u32, degree: u32, k: u32,
+    tx: u32, ty: u32, tz: u32,
+    eps: f32, with_gaussians: u32, keep_logits: u32,
+}
+
+const TILE: u32 = 8u;
