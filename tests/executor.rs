@@ -185,8 +185,22 @@ fn split_conv_matmul_linear_under_a_lowered_binding_limit() {
         common::dispatches(&small, Op::Conv(conv.clone()), &conv_inputs),
         4
     );
-    let (got, want) = run_both_on(&small, Op::Conv(conv), &conv_inputs);
+    let (got, want) = run_both_on(&small, Op::Conv(conv.clone()), &conv_inputs);
     assert_close("split conv3d + residual", &got, &want, 1e-5, 1e-5);
+    // The same split on the portable kernel (conv.wgsl).
+    let plain = common::small_binding_ctx_with(16 * 1024, true);
+    assert_eq!(
+        common::dispatches(&plain, Op::Conv(conv.clone()), &conv_inputs),
+        4
+    );
+    let (got, want) = run_both_on(&plain, Op::Conv(conv), &conv_inputs);
+    assert_close(
+        "split conv3d + residual (portable)",
+        &got,
+        &want,
+        1e-5,
+        1e-5,
+    );
     let conv = Conv::new(random_tensor(&[9, 13, 3, 3], 9), None, 2, 1);
     let (got, want) = run_both_on(&small, Op::Conv(conv), &[random_tensor(&[13, 31, 29], 10)]);
     assert_close("split conv2d stride 2", &got, &want, 1e-5, 1e-5);

@@ -50,10 +50,16 @@ pub fn check_variants(label: &str, op: Op, inputs: &[HostTensor]) -> f32 {
 
 /// A device whose largest storage binding is `bytes`, to exercise split tensors.
 pub fn small_binding_ctx(bytes: u64) -> Arc<GpuContext> {
+    small_binding_ctx_with(bytes, false)
+}
+
+/// [`small_binding_ctx`], optionally without subgroups (the portable kernels).
+pub fn small_binding_ctx_with(bytes: u64, no_subgroups: bool) -> Arc<GpuContext> {
     ctx();
     Arc::new(
         GpuContext::new(&GpuOptions {
             max_storage_binding: Some(bytes),
+            no_subgroups,
             ..Default::default()
         })
         .expect("device with a lowered binding limit"),
