@@ -164,11 +164,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
                 let wrow = ((ci * params.kd + a) * params.kh + b) * params.kw;
                 for (var c = 0u; c < params.kw; c++) {
                     let ix = ix0 + i32(c);
-                    let inside = (ix >= vec4<i32>(0)) & (ix < vec4<i32>(i32(params.iw))) & vec4<bool>(row.y != 0u);
-                    let cl = vec4<u32>(clamp(ix, vec4<i32>(0), vec4<i32>(i32(params.iw) - 1)));
-                    let xv = select(vec4<f32>(0.0),
-                                    vec4<f32>(x[row.x + cl.x], x[row.x + cl.y], x[row.x + cl.z], x[row.x + cl.w]),
-                                    inside);
+                    let xv = vec4<f32>(x_at(row, ix.x), x_at(row, ix.y), x_at(row, ix.z), x_at(row, ix.w));
                     let wv = weights(p.wbase + wrow + c, lane);
                     acc = tap(acc, xv, wv.x, wv.y);
                 }

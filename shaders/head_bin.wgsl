@@ -7,7 +7,6 @@
 #include "common.wgsl"
 #include "head_params.wgsl"
 
-
 @group(0) @binding(0) var<uniform> params: Params;
 @group(0) @binding(1) var<storage, read> gauss: array<f32>;   // [K, 11]
 @group(0) @binding(2) var<storage, read_write> bins: array<u32>;  // table, then lists

@@ -107,21 +107,17 @@ def main():
     w = os.path.join(a.out, f"{a.config}.safetensors")
     sphere = pick_binary(a.bin)
     env = engine_env(a.threads)
-    eng = run_json([sphere, "bench", "model", "--config", a.config, "--backend", a.backend,
-                    "--write-weights", w, "--runs", str(a.runs), "--json"], env,
-                   os.path.join(a.out, f"engine-{tag}.json"))
-    cpu = None
-    if a.cpu:
-        cpu = run_json([sphere, "bench", "model", "--config", a.config, "--backend", "cpu",
-                        "--weights", w, "--runs", str(a.runs), "--json"], env,
-                       os.path.join(a.out, f"engine-cpu-{tag}.json"))
-    port = None
-    if a.portable:
-        penv = dict(env)
-        penv["SPHERE_NO_SUBGROUPS"] = "1"
-        port = run_json([sphere, "bench", "model", "--config", a.config, "--backend", a.backend,
-                         "--weights", w, "--runs", str(a.runs), "--json"], penv,
-                        os.path.join(a.out, f"engine-portable-{tag}.json"))
+    def engine(name, backend, weights_flag, extra_env=None):
+        cmd = [sphere, "bench", "model", "--config", a.config, "--backend", backend,
+               weights_flag, w, "--runs", str(a.runs), "--json"]
+        return run_json(cmd, {**env, **(extra_env or {})},
+                        os.path.join(a.out, f"engine{name}-{tag}.json"))
+
+    # The first run writes the random weights every later run (and torch) loads.
+    eng = engine("", a.backend, "--write-weights")
+    cpu = engine("-cpu", "cpu", "--weights") if a.cpu else None
+    port = (engine("-portable", a.backend, "--weights", {"SPHERE_NO_SUBGROUPS": "1"})
+            if a.portable else None)
     py = os.environ.get("SPHERE_TORCH_PYTHON", os.path.join(ROOT, ".venv-ref", "bin", "python"))
     tor = run_json([py, os.path.join(ROOT, "tools", "bench_torch.py"), "--config", a.config,
                     "--weights", w, "--threads", str(a.threads), "--runs", str(a.torch_runs),

@@ -17,15 +17,14 @@
 
 use std::sync::Arc;
 
-use super::launch::{Bind, DeviceCaps, Launch, TensorDesc};
+use super::launch::{Bind, DeviceCaps, Launch, TensorDesc, UNIFORM_ARRAY_FLOATS};
 use super::{op_err, OpError};
 use crate::tensor::HostTensor;
 
 /// Output channels per launch of conv_tiled.wgsl (its 16 accumulator rows).
 const TILE_OC: usize = 16;
-/// Floats in conv_tiled.wgsl's uniform weight array (64 KiB, WebGPU's minimum
-/// uniform binding limit).
-const TILE_WEIGHTS: usize = 16384;
+/// Floats in conv_tiled.wgsl's uniform weight array.
+const TILE_WEIGHTS: usize = UNIFORM_ARRAY_FLOATS;
 
 #[derive(Clone, Debug)]
 pub struct Conv {
@@ -216,12 +215,6 @@ impl Conv {
 
     /// A 1x1 convolution as one GEMM launch (shaders/pointwise.wgsl).
     fn pointwise_launch(&self, g: &Geom, npos: usize) -> Launch {
-        let bias = self.bias.clone().unwrap_or_else(|| vec![0.0; g.oc]);
-        let residual = if self.residual {
-            Bind::Input { input: 1, part: 0 }
-        } else {
-            Bind::Const(Arc::new(vec![0u8; 16]))
-        };
         let params = [
             g.oc as u32,
             g.ic as u32,
@@ -232,8 +225,8 @@ impl Conv {
         Launch::new("pointwise.wgsl", "main", &params)
             .bind(Bind::Input { input: 0, part: 0 })
             .bind(Bind::Const(Arc::new(self.weight.to_bytes())))
-            .bind(Bind::Const(Arc::new(bytemuck::cast_slice(&bias).to_vec())))
-            .bind(residual)
+            .bind(self.bias_bind(0..g.oc))
+            .bind(self.residual_bind(0))
             .bind(Bind::Output { output: 0, part: 0 })
             .threads(g.oc.div_ceil(4) as u64 * (npos / 4) as u64)
     }
@@ -258,6 +251,25 @@ impl Conv {
             }
         }
         packed
+    }
+
+    /// The bias of output channels `ocs` (zeros without one), padded to a multiple of 4
+    /// (conv.wgsl reads vec4s).
+    fn bias_bind(&self, ocs: std::ops::Range<usize>) -> Bind {
+        let mut bias = vec![0.0f32; ocs.len().div_ceil(4) * 4];
+        if let Some(b) = &self.bias {
+            bias[..ocs.len()].copy_from_slice(&b[ocs]);
+        }
+        Bind::Const(Arc::new(bytemuck::cast_slice(&bias).to_vec()))
+    }
+
+    /// The residual input's part `po`, or a dummy binding without a residual.
+    fn residual_bind(&self, po: usize) -> Bind {
+        if self.residual {
+            Bind::Input { input: 1, part: po }
+        } else {
+            Bind::Const(Arc::new(vec![0u8; 16]))
+        }
     }
 
     /// conv_tiled.wgsl: one launch per (output part, block of TILE_OC output channels,
@@ -290,20 +302,9 @@ impl Conv {
         } else {
             ("main", false)
         };
-        let residual_bind = |po: usize| {
-            if self.residual {
-                Bind::Input { input: 1, part: po }
-            } else {
-                Bind::Const(Arc::new(vec![0u8; 16]))
-            }
-        };
         let mut out = Vec::new();
         for (po, ocs) in y.parts.iter().enumerate() {
-            let mut bias = vec![0.0f32; ocs.len().div_ceil(4) * 4];
-            if let Some(b) = &self.bias {
-                bias[..ocs.len()].copy_from_slice(&b[ocs.clone()]);
-            }
-            let bias = Bind::Const(Arc::new(bytemuck::cast_slice(&bias).to_vec()));
+            let bias = self.bias_bind(ocs.clone());
             let n_blocks = ocs.len().div_ceil(TILE_OC);
             let n_parts = x.parts.len();
             for (pi, ics) in x.parts.iter().enumerate() {
@@ -358,7 +359,7 @@ impl Conv {
                                     bytemuck::cast_slice(&packed).to_vec(),
                                 )))
                                 .bind(bias.clone())
-                                .bind(residual_bind(po))
+                                .bind(self.residual_bind(po))
                                 .bind(Bind::Output {
                                     output: 0,
                                     part: po,
@@ -392,11 +393,7 @@ impl Conv {
         let mut out = Vec::new();
         for (po, ocs) in y.parts.iter().enumerate() {
             let oc4 = ocs.len().div_ceil(4) * 4;
-            let mut bias = vec![0.0f32; oc4];
-            if let Some(b) = &self.bias {
-                bias[..ocs.len()].copy_from_slice(&b[ocs.clone()]);
-            }
-            let bias = Bind::Const(Arc::new(bytemuck::cast_slice(&bias).to_vec()));
+            let bias = self.bias_bind(ocs.clone());
             let n_in = x.parts.len();
             for (pi, ics) in x.parts.iter().enumerate() {
                 let last = pi + 1 == n_in;
@@ -409,11 +406,6 @@ impl Conv {
                     (last && self.residual) as u32, // residual
                 ]);
                 let packed = self.pack_weights(&g, ics.clone(), ocs.clone());
-                let residual = if self.residual {
-                    Bind::Input { input: 1, part: po }
-                } else {
-                    Bind::Const(Arc::new(vec![0u8; 16]))
-                };
                 let threads = (oc4 / 4) as u64 * (g.o[0] * g.o[1] * g.o[2].div_ceil(4)) as u64;
                 out.push(
                     Launch::new("conv.wgsl", "main", &params)
@@ -422,7 +414,7 @@ impl Conv {
                             bytemuck::cast_slice(&packed).to_vec(),
                         )))
                         .bind(bias.clone())
-                        .bind(residual)
+                        .bind(self.residual_bind(po))
                         .bind(Bind::Output {
                             output: 0,
                             part: po,

@@ -13,7 +13,7 @@
 use std::sync::Arc;
 
 use super::gaussian::GAUSSIAN_LEN;
-use super::launch::{const_f32, Bind, Launch};
+use super::launch::{const_f32, Bind, Launch, UNIFORM_ARRAY_FLOATS};
 use super::upsample::source;
 use super::{op_err, OpError};
 use crate::tensor::{DType, HostTensor};
@@ -23,8 +23,6 @@ pub const TILE: usize = 8;
 /// Largest channel count and class count the kernel's registers hold.
 pub const MAX_CHANNELS: usize = 256;
 pub const MAX_CLASSES: usize = 32;
-/// Floats of head.wgsl's uniform parameter array (64 KiB); holds N*C + 2C + N.
-const HEAD_UNIFORM_FLOATS: usize = 16384;
 
 /// Words of head_bin.wgsl's scratch: the Gaussian table `[K, 16]`, then per tile a
 /// count and up to K Gaussian indices.
@@ -376,13 +374,14 @@ impl HeadSplat {
                 dummy()
             }
         };
-        // head.wgsl's uniform array: lin_w [N, C], norm_w [C], norm_b [C], lin_b [N].
-        let mut hw = Vec::with_capacity(HEAD_UNIFORM_FLOATS);
+        // head.wgsl's uniform array: lin_w [N, C], norm_w [C], norm_b [C], lin_b [N]
+        // (N * C + 2C + N <= 8736 floats at the largest C and N).
+        let mut hw = Vec::with_capacity(UNIFORM_ARRAY_FLOATS);
         hw.extend_from_slice(&self.linear_weight);
         hw.extend_from_slice(&self.norm_weight);
         hw.extend_from_slice(&self.norm_bias);
         hw.extend_from_slice(&self.linear_bias);
-        hw.resize(HEAD_UNIFORM_FLOATS, 0.0);
+        hw.resize(UNIFORM_ARRAY_FLOATS, 0.0);
         let bin = Launch::new("head_bin.wgsl", "bin", &params)
             .bind(Bind::Input { input: 1, part: 0 })
             .bind(Bind::Output { output: 1, part: 0 })

@@ -12,6 +12,11 @@ use crate::tensor::DType;
 /// Threads per workgroup of every kernel (`WG` in shaders/common.wgsl).
 pub const WORKGROUP_SIZE: u32 = 64;
 
+/// Floats of the kernels' uniform constant arrays (`array<vec4<f32>, 4096>` in
+/// conv_tiled.wgsl and head.wgsl): 64 KiB, WebGPU's default uniform binding limit. A
+/// uniform binding must hold the whole declared array, so the data is zero-padded to it.
+pub const UNIFORM_ARRAY_FLOATS: usize = 16384;
+
 /// Device capabilities that select between kernel variants.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct DeviceCaps {
