@@ -3,8 +3,11 @@
 // (OC4 = output channels rounded up to 4) so one vec4 load gives 4 output channels.
 // Each thread computes 4 output channels x 4 consecutive outputs along the last axis.
 // When the input is split into channel parts, later parts add onto the output
-// (accumulate) and only the last applies the epilogue.
+// (accumulate) and only the last applies the epilogue (f32 outputs only).
 #include "common.wgsl"
+#dtype XT 1
+#dtype RT 4
+#dtype YT 5
 
 struct Params {
     ic: u32, id: u32, ih: u32, iw: u32,
@@ -17,11 +20,11 @@ struct Params {
 }
 
 @group(0) @binding(0) var<uniform> params: Params;
-@group(0) @binding(1) var<storage, read> x: array<f32>;
+@group(0) @binding(1) var<storage, read> x: array<XT>;
 @group(0) @binding(2) var<storage, read> w: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read> bias: array<vec4<f32>>;
-@group(0) @binding(4) var<storage, read> res: array<f32>;
-@group(0) @binding(5) var<storage, read_write> y: array<f32>;
+@group(0) @binding(4) var<storage, read> res: array<RT>;
+@group(0) @binding(5) var<storage, read_write> y: array<YT>;
 
 @compute @workgroup_size(WG)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
@@ -63,7 +66,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
                     let inside = (ix >= vec4<i32>(0)) & (ix < vec4<i32>(iw));
                     let cl = vec4<u32>(clamp(ix, vec4<i32>(0), vec4<i32>(iw - 1)));
                     let xv = select(vec4<f32>(0.0),
-                                    vec4<f32>(x[row + cl.x], x[row + cl.y], x[row + cl.z], x[row + cl.w]),
+                                    vec4<f32>(f32(x[row + cl.x]), f32(x[row + cl.y]), f32(x[row + cl.z]), f32(x[row + cl.w])),
                                     inside);
                     acc0 += xv.x * wv;
                     acc1 += xv.y * wv;
@@ -84,13 +87,13 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
             if (oc >= params.oc) { break; }
             let idx = oc * plane + (oz * params.oh + oy) * params.ow + ox;
             var v = accs[j][o];
-            if (params.accumulate != 0u) { v += y[idx]; }
+            if (params.accumulate != 0u) { v += f32(y[idx]); }
             if (params.epilogue != 0u) {
                 v += b4[o];
-                if (params.residual != 0u) { v += res[idx]; }
+                if (params.residual != 0u) { v += f32(res[idx]); }
                 if (params.relu != 0u) { v = max(v, 0.0); }
             }
-            y[idx] = v;
+            y[idx] = YT(v);
         }
     }
 }

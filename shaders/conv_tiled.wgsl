@@ -15,7 +15,13 @@
 // `w` holds [blocks, IC chunk, kd, kh, kw, 16], 64 KiB. The fused epilogue is
 // y = relu(conv(x) + bias + residual), as in conv.wgsl; input-channel chunks and parts
 // after the first accumulate onto the output and only the last applies the epilogue.
+// With an f16 output the partial sums of a block go through the f32 scratch `part`
+// ([16, positions]) instead (`partial`), so that accumulation stays f32.
 #include "common.wgsl"
+#dtype XT 1
+#dtype RT 4
+#dtype YT 5
+#dtype X4T 6
 
 struct Params {
     ic: u32, id: u32, ih: u32, iw: u32,
@@ -28,16 +34,19 @@ struct Params {
     // so every workgroup works on one block).
     oc0: u32, ic0: u32, blocks: u32, per_block: u32,
     accumulate: u32, epilogue: u32, relu: u32, residual: u32,
+    partial: u32,
 }
 
 @group(0) @binding(0) var<uniform> params: Params;
-@group(0) @binding(1) var<storage, read> x: array<f32>;
+@group(0) @binding(1) var<storage, read> x: array<XT>;
 @group(0) @binding(2) var<uniform> w: array<vec4<f32>, 4096>;
 @group(0) @binding(3) var<storage, read> bias: array<f32>;
-@group(0) @binding(4) var<storage, read> res: array<f32>;
-@group(0) @binding(5) var<storage, read_write> y: array<f32>;
+@group(0) @binding(4) var<storage, read> res: array<RT>;
+@group(0) @binding(5) var<storage, read_write> y: array<YT>;
 // The input again, as vec4s, for rows that start on a multiple of 4 (ALIGNED).
-@group(0) @binding(6) var<storage, read> x4: array<vec4<f32>>;
+@group(0) @binding(6) var<storage, read> x4: array<vec4<X4T>>;
+// Partial sums of one block of 16 channels when `partial` (an f16 output).
+@group(0) @binding(7) var<storage, read_write> part: array<f32>;
 
 // main_k3s1: input rows start on multiples of 4, padding 1 and output width = input
 // width, so a thread's 4 central inputs are one aligned vec4.
@@ -114,7 +123,7 @@ fn input_row(ci: u32, iz: i32, iy: i32) -> vec2<u32> {
 
 // x[row + i] for i in [0, iw), else 0.
 fn x_at(row: vec2<u32>, i: i32) -> f32 {
-    let v = x[row.x + u32(clamp(i, 0, i32(params.iw) - 1))];
+    let v = f32(x[row.x + u32(clamp(i, 0, i32(params.iw) - 1))]);
     return select(0.0, v, row.y != 0u && i >= 0 && i < i32(params.iw));
 }
 
@@ -133,14 +142,21 @@ fn store(p: Pos, acc: Acc) {
             let ox = p.x0 + j;
             if (ox >= params.ow) { break; }
             let idx = oc * plane + out_row + ox;
+            let pidx = (oc - params.oc0) * plane + out_row + ox;
             var v = accs[o][j];
-            if (params.accumulate != 0u) { v += y[idx]; }
+            if (params.accumulate != 0u) {
+                if (params.partial != 0u) { v += part[pidx]; } else { v += f32(y[idx]); }
+            }
             if (params.epilogue != 0u) {
                 v += b;
-                if (params.residual != 0u) { v += res[idx]; }
+                if (params.residual != 0u) { v += f32(res[idx]); }
                 if (params.relu != 0u) { v = max(v, 0.0); }
             }
-            y[idx] = v;
+            if (params.partial != 0u && params.epilogue == 0u) {
+                part[pidx] = v;
+            } else {
+                y[idx] = YT(v);
+            }
         }
     }
 }
@@ -196,7 +212,7 @@ fn main_k3s1(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg
                 var xb: vec2<f32>;
                 if (ALIGNED) {
                     // Inputs x0-1 .. x0+4: one vec4 and its two neighbours.
-                    let mid = select(vec4<f32>(0.0), x4[(row.x + p.x0) / 4u], row.y != 0u);
+                    let mid = select(vec4<f32>(0.0), vec4<f32>(x4[(row.x + p.x0) / 4u]), row.y != 0u);
                     xa = vec4<f32>(x_at(row, i0), mid.xyz);
                     xb = vec2<f32>(mid.w, x_at(row, i0 + 5));
                 } else {
@@ -235,7 +251,7 @@ fn main_k1(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: 
         let row = vec2<u32>((params.ic0 + ci) * plane + offset, 1u);
         var xv: vec4<f32>;
         if (ALIGNED) {
-            xv = x4[(row.x + p.x0) / 4u];
+            xv = vec4<f32>(x4[(row.x + p.x0) / 4u]);
         } else {
             xv = vec4<f32>(x_at(row, i0), x_at(row, i0 + sw), x_at(row, i0 + 2 * sw),
                            x_at(row, i0 + 3 * sw));

@@ -8,6 +8,7 @@
 // the SIMD lanes): the LayerNorm and linear parameters come from a uniform array, the
 // Gaussian table and F_exp are read as vec4s.
 #include "common.wgsl"
+#dtype FT 1
 #include "head_params.wgsl"
 #include "trilinear.wgsl"
 
@@ -23,7 +24,7 @@ override JN: u32 = 4u;
 override DEG: u32 = 1u;
 
 @group(0) @binding(0) var<uniform> params: Params;
-@group(0) @binding(1) var<storage, read> feats: array<f32>;   // F_fused [C, X, Y, Z]
+@group(0) @binding(1) var<storage, read> feats: array<FT>;    // F_fused [C, X, Y, Z]
 @group(0) @binding(2) var<storage, read> bins: array<u32>;    // table [K, 16], lists
 @group(0) @binding(3) var<storage, read> table: array<vec4<f32>>;  // the same buffer
 @group(0) @binding(4) var<storage, read> f_exp: array<f32>;  // [K, N * J]
@@ -71,7 +72,7 @@ fn sh(d: vec3<f32>, degree: u32, out: ptr<function, array<f32, 16>>) {
 }
 
 fn at(c: u32, i: u32, j: u32, k: u32) -> f32 {
-    return feats[((c * params.x + i) * params.y + j) * params.z + k];
+    return f32(feats[((c * params.x + i) * params.y + j) * params.z + k]);
 }
 
 @compute @workgroup_size(WG)

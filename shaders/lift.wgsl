@@ -2,6 +2,8 @@
 // with each frame's M = P2 T_t, keep the frames where it lands in the image, and
 // average their bilinear samples (4 taps, zero outside the feature map).
 #include "common.wgsl"
+#dtype FT 1
+#dtype LT 3
 
 struct Params {
     t: u32, c: u32, hf: u32, wf: u32,
@@ -14,9 +16,9 @@ struct Params {
 const MAX_FRAMES: u32 = 8u;
 
 @group(0) @binding(0) var<uniform> params: Params;
-@group(0) @binding(1) var<storage, read> feats: array<f32>;   // [T, C, Hf, Wf]
+@group(0) @binding(1) var<storage, read> feats: array<FT>;    // [T, C, Hf, Wf]
 @group(0) @binding(2) var<storage, read> proj: array<f32>;    // [T, 16]
-@group(0) @binding(3) var<storage, read_write> lifted: array<f32>; // [C, X, Y, Z]
+@group(0) @binding(3) var<storage, read_write> lifted: array<LT>; // [C, X, Y, Z]
 @group(0) @binding(4) var<storage, read_write> fov: array<u32>;    // [X, Y, Z]
 
 @compute @workgroup_size(WG)
@@ -76,14 +78,14 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
             let ti = tap_idx[t];
             let tw = tap_w[t];
             var s = 0.0;
-            s += feats[base + ti.x] * tw.x;
-            s += feats[base + ti.y] * tw.y;
-            s += feats[base + ti.z] * tw.z;
-            s += feats[base + ti.w] * tw.w;
+            s += f32(feats[base + ti.x]) * tw.x;
+            s += f32(feats[base + ti.y]) * tw.y;
+            s += f32(feats[base + ti.z]) * tw.z;
+            s += f32(feats[base + ti.w]) * tw.w;
             acc += s;
         }
         var out = 0.0;
         if (count > 0u) { out = acc / f32(count); }
-        lifted[c * nv + v] = out;
+        lifted[c * nv + v] = LT(out);
     }
 }

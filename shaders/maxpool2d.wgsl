@@ -1,11 +1,13 @@
 // 2D max pooling of [C, H, W]; padding counts as -inf (PyTorch MaxPool2d).
 #include "common.wgsl"
+#dtype XT 1
+#dtype YT 2
 
 struct Params { c: u32, h: u32, w: u32, oh: u32, ow: u32, k: u32, s: u32, p: u32 }
 
 @group(0) @binding(0) var<uniform> params: Params;
-@group(0) @binding(1) var<storage, read> x: array<f32>;
-@group(0) @binding(2) var<storage, read_write> y: array<f32>;
+@group(0) @binding(1) var<storage, read> x: array<XT>;
+@group(0) @binding(2) var<storage, read_write> y: array<YT>;
 
 @compute @workgroup_size(WG)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
@@ -23,9 +25,9 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
         for (var kx = 0u; kx < params.k; kx++) {
             let ix = i32(ox * params.s + kx) - i32(params.p);
             if (ix < 0 || ix >= i32(params.w)) { continue; }
-            let v = x[(c * params.h + u32(iy)) * params.w + u32(ix)];
+            let v = f32(x[(c * params.h + u32(iy)) * params.w + u32(ix)]);
             if (!any || v > m) { m = v; any = true; }
         }
     }
-    y[i] = m;
+    y[i] = YT(m);
 }

@@ -2,15 +2,18 @@
 // then + bias[oc] (+ residual) (ReLU). For IC and S multiples of 4: each thread computes
 // 4 output channels x 4 positions from vec4 loads of W rows and X rows.
 #include "common.wgsl"
+#dtype XT 1
+#dtype RT 4
+#dtype YT 5
 
 struct Params { oc: u32, ic: u32, s: u32, relu: u32, residual: u32 }
 
 @group(0) @binding(0) var<uniform> params: Params;
-@group(0) @binding(1) var<storage, read> x: array<vec4<f32>>;   // [IC, S]
+@group(0) @binding(1) var<storage, read> x: array<vec4<XT>>;    // [IC, S]
 @group(0) @binding(2) var<storage, read> w: array<vec4<f32>>;   // [OC, IC]
 @group(0) @binding(3) var<storage, read> bias: array<f32>;      // [OC]
-@group(0) @binding(4) var<storage, read> res: array<vec4<f32>>; // [OC, S] or a dummy
-@group(0) @binding(5) var<storage, read_write> y: array<vec4<f32>>;
+@group(0) @binding(4) var<storage, read> res: array<vec4<RT>>;  // [OC, S] or a dummy
+@group(0) @binding(5) var<storage, read_write> y: array<vec4<YT>>;
 
 @compute @workgroup_size(WG)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
@@ -32,10 +35,10 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     var acc3 = vec4<f32>(0.0);
     for (var kq = 0u; kq < k4; kq++) {
         let xo = kq * 4u * s4 + nb;
-        let x0 = x[xo];
-        let x1 = x[xo + s4];
-        let x2 = x[xo + 2u * s4];
-        let x3 = x[xo + 3u * s4];
+        let x0 = vec4<f32>(x[xo]);
+        let x1 = vec4<f32>(x[xo + s4]);
+        let x2 = vec4<f32>(x[xo + 2u * s4]);
+        let x3 = vec4<f32>(x[xo + 3u * s4]);
         let a0 = w[r0 + kq];
         let a1 = w[r1 + kq];
         let a2 = w[r2 + kq];
@@ -51,8 +54,8 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
         if (o >= params.oc) { break; }
         var v = acc[r] + bias[o];
         let idx = o * s4 + nb;
-        if (params.residual != 0u) { v += res[idx]; }
+        if (params.residual != 0u) { v += vec4<f32>(res[idx]); }
         if (params.relu != 0u) { v = max(v, vec4<f32>(0.0)); }
-        y[idx] = v;
+        y[idx] = vec4<YT>(v);
     }
 }

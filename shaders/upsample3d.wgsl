@@ -1,16 +1,18 @@
 // Trilinear upsampling of [C, X, Y, Z] by an integer factor u, align_corners=False
 // (PyTorch): source (dst + 0.5) / u - 0.5 clamped at 0, neighbours clamped at n - 1.
 #include "common.wgsl"
+#dtype XT 1
+#dtype YT 2
 #include "trilinear.wgsl"
 
 struct Params { c: u32, x: u32, y: u32, z: u32, u: u32 }
 
 @group(0) @binding(0) var<uniform> params: Params;
-@group(0) @binding(1) var<storage, read> src: array<f32>;
-@group(0) @binding(2) var<storage, read_write> dst: array<f32>;
+@group(0) @binding(1) var<storage, read> src: array<XT>;
+@group(0) @binding(2) var<storage, read_write> dst: array<YT>;
 
 fn at(c: u32, i: u32, j: u32, k: u32) -> f32 {
-    return src[((c * params.x + i) * params.y + j) * params.z + k];
+    return f32(src[((c * params.x + i) * params.y + j) * params.z + k]);
 }
 
 @compute @workgroup_size(WG)
@@ -32,5 +34,5 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     let v01 = mix(at(c, ax.i0, ay.i1, az.i0), at(c, ax.i0, ay.i1, az.i1), az.l);
     let v10 = mix(at(c, ax.i1, ay.i0, az.i0), at(c, ax.i1, ay.i0, az.i1), az.l);
     let v11 = mix(at(c, ax.i1, ay.i1, az.i0), at(c, ax.i1, ay.i1, az.i1), az.l);
-    dst[i] = mix(mix(v00, v01, ay.l), mix(v10, v11, ay.l), ax.l);
+    dst[i] = YT(mix(mix(v00, v01, ay.l), mix(v10, v11, ay.l), ax.l));
 }

@@ -11,7 +11,7 @@ use sphere::assets::{write_demo_dataset, DEFAULT_MODEL, DEMO_SEQUENCE};
 use sphere::backend::Backend;
 use sphere::complete::job::JobFrame;
 use sphere::complete::load::{DepthSource, FrameLoader};
-use sphere::model::{Engine, EngineOptions, Weights};
+use sphere::model::{Engine, EngineOptions, Precision, Weights};
 
 /// mIoU and SC IoU of the embedded model on demo frame 0 measured when the model was
 /// embedded: 26.35 and 56.89 (assets/model/MODEL_CARD.md); the floors sit just below.
@@ -65,8 +65,9 @@ fn demo_runs_the_embedded_model_and_scores_above_the_floor() {
     );
 }
 
-#[test]
-fn engine_labels_equal_the_reference_on_the_trained_model() {
+/// Share of demo frame 0's labels equal to the PyTorch reference's for the trained
+/// embedded model, with feature maps stored in `precision`.
+fn share_equal_to_the_reference(precision: Precision) -> f64 {
     let want = std::fs::read(
         Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/small/demo_000000_labels.bin"),
     )
@@ -86,11 +87,15 @@ fn engine_labels_equal_the_reference_on_the_trained_model() {
             frame: 0,
         })
         .unwrap();
+    let options = EngineOptions {
+        precision,
+        ..Default::default()
+    };
     let mut engine = Engine::new(
         &Backend::Gpu(common::ctx().clone()),
         &cfg,
         &weights,
-        EngineOptions::default(),
+        options,
     )
     .unwrap();
     let got = engine.run(&frame).unwrap().labels;
@@ -98,9 +103,22 @@ fn engine_labels_equal_the_reference_on_the_trained_model() {
     let equal = got.iter().zip(&want).filter(|(a, b)| a == b).count();
     let share = equal as f64 / want.len() as f64;
     println!(
-        "engine vs reference: {equal} of {} labels equal ({:.4} %)",
+        "engine ({precision:?}) vs reference: {equal} of {} labels equal ({:.4} %)",
         want.len(),
         100.0 * share
     );
+    share
+}
+
+#[test]
+fn engine_labels_equal_the_reference_on_the_trained_model() {
+    let share = share_equal_to_the_reference(Precision::F32);
+    assert!(share >= 0.999, "only {:.4} % equal", 100.0 * share);
+}
+
+/// SPEC §9: with f16 storage, labels >= 99.9 % equal to the (f32) reference.
+#[test]
+fn f16_storage_labels_stay_within_the_spec_tolerance() {
+    let share = share_equal_to_the_reference(Precision::F16);
     assert!(share >= 0.999, "only {:.4} % equal", 100.0 * share);
 }

@@ -13,7 +13,7 @@ use sphere::data::points::read_points;
 use sphere::data::poses::read_poses;
 use sphere::model::frame::{p2, projections};
 use sphere::model::{
-    Config, Engine, EngineOptions, FrameInput, Prediction, Similarity, View, Weights,
+    Config, Engine, EngineOptions, FrameInput, Precision, Prediction, Similarity, View, Weights,
 };
 use sphere::tensor::TensorData;
 use sphere::HostTensor;
@@ -237,4 +237,66 @@ fn two_runs_give_identical_label_and_logit_bytes() {
     // A fresh engine gives the same bytes too.
     let mut again = Engine::new(&gpu(), &cfg, &weights, options).unwrap();
     assert_eq!(v_ssc(&again.run(&frame).unwrap()), v_ssc(&a));
+}
+
+/// Share of equal labels, printed.
+fn label_share(label: &str, got: &[u8], want: &[u32]) -> f64 {
+    assert_eq!(got.len(), want.len());
+    let equal = got
+        .iter()
+        .zip(want)
+        .filter(|(a, b)| **a as u32 == **b)
+        .count();
+    let share = equal as f64 / want.len() as f64;
+    println!(
+        "{label}: {equal}/{} labels equal ({:.4} %)",
+        want.len(),
+        100.0 * share
+    );
+    share
+}
+
+/// f16 storage on the tiny fixture, on the GPU and on the cpu backend (which rounds the
+/// same tensors to f16 in its references). The random weights leave many voxels with
+/// near-tied class logits: a rounding step in a few elements flips ~0.1 % of the labels
+/// (GPU vs cpu f16), and f16 against the f32 reference flips 0.2 %. SPEC §9's f16 bound
+/// (99.9 %) is held on the trained model (tests/cli_demo.rs); here the floor is 99.5 %.
+#[test]
+fn f16_storage_on_gpu_and_cpu_stays_near_the_reference() {
+    let golden = read_stages("stages.safetensors");
+    let want = golden["labels"].as_u32();
+    let (cfg, weights) = load(Similarity::Cosine);
+    let options = EngineOptions {
+        precision: Precision::F16,
+        ..Default::default()
+    };
+    let mut preds = Vec::new();
+    for (name, backend) in [("gpu", gpu()), ("cpu", Backend::Cpu)] {
+        let mut engine = Engine::new(&backend, &cfg, &weights, options).unwrap();
+        let pred = engine.run(&fixture_frame(&cfg)).unwrap();
+        let anchors: std::collections::BTreeSet<u32> = pred.anchors.iter().copied().collect();
+        let same = golden["P_anc"]
+            .as_u32()
+            .iter()
+            .filter(|a| anchors.contains(a))
+            .count();
+        println!(
+            "{name} f16: {same}/{} anchors as the reference's",
+            anchors.len()
+        );
+        let share = label_share(&format!("{name} f16 vs reference"), &pred.labels, want);
+        assert!(
+            share >= 0.995,
+            "{name} f16: labels {:.4} % equal",
+            100.0 * share
+        );
+        preds.push(pred);
+    }
+    let gpu_labels: Vec<u32> = preds[0].labels.iter().map(|&l| l as u32).collect();
+    let share = label_share("gpu f16 vs cpu f16", &preds[1].labels, &gpu_labels);
+    assert!(
+        share >= 0.995,
+        "gpu and cpu f16: {:.4} % equal",
+        100.0 * share
+    );
 }

@@ -76,6 +76,9 @@ pub struct ModelBenchArgs {
     /// Also list the N slowest nodes of the last run (name, ms, GFLOP/s).
     #[arg(long, default_value_t = 0)]
     pub nodes: usize,
+    /// Storage of the feature maps: f32, or f16 (f32 arithmetic).
+    #[arg(long, value_enum, default_value = "f32")]
+    pub precision: sphere::model::Precision,
 }
 
 struct Case {
@@ -216,7 +219,11 @@ fn bench_model(args: &ModelBenchArgs) -> anyhow::Result<()> {
     }
     let backend = args.backend.open()?;
     let t0 = Instant::now();
-    let mut engine = Engine::new(&backend, &cfg, &weights, EngineOptions::default())?;
+    let options = EngineOptions {
+        precision: args.precision,
+        ..Default::default()
+    };
+    let mut engine = Engine::new(&backend, &cfg, &weights, options)?;
     let build = t0.elapsed().as_secs_f64();
     let frame = synthetic_frame(&cfg, 7);
     let t0 = Instant::now();
@@ -263,6 +270,7 @@ fn bench_model(args: &ModelBenchArgs) -> anyhow::Result<()> {
             .collect();
         let out = serde_json::json!({
             "config": cfg.name, "backend": backend.name(), "build_seconds": build,
+            "precision": format!("{:?}", args.precision).to_lowercase(),
             "first_run_seconds": first, "median_seconds": total, "runs": args.runs,
             "stages": stages,
             "planned_activation_bytes": memory.map(|m| m.0),
@@ -276,8 +284,9 @@ fn bench_model(args: &ModelBenchArgs) -> anyhow::Result<()> {
         return Ok(());
     }
     println!(
-        "config {} on {}: build {build:.2} s, first run {first:.2} s",
+        "config {} ({:?}) on {}: build {build:.2} s, first run {first:.2} s",
         cfg.name,
+        args.precision,
         backend.name()
     );
     let staged: f64 = stage_times.iter().sum();

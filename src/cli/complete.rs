@@ -76,6 +76,10 @@ pub struct CompleteArgs {
     /// Leave out the Gaussians' logits (V_voxel alone), for ablations.
     #[arg(long)]
     pub no_gaussians: bool,
+    /// Storage of the feature maps: f32, or f16 (half the memory, f32 arithmetic;
+    /// labels within SPEC §9's f16 tolerance).
+    #[arg(long, value_enum, default_value = "f32")]
+    pub precision: sphere::model::Precision,
     /// Label map: semantickitti or kitti360.
     #[arg(long, default_value = "semantickitti")]
     pub dataset: Dataset,
@@ -123,6 +127,7 @@ pub fn run_cli(args: &CompleteArgs) -> anyhow::Result<()> {
                 .unwrap_or_else(|| PathBuf::from("sphere-demo")),
             weights: args.weights.clone(),
             stereo: args.stereo,
+            precision: args.precision,
             backend: args.backend.clone(),
         });
     };
@@ -198,6 +203,7 @@ fn complete_job(
     );
     let options = EngineOptions {
         with_gaussians: !args.no_gaussians,
+        precision: args.precision,
         ..Default::default()
     };
     let mut engine = Engine::new(&backend, &cfg, &weights, options)?;

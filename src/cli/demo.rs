@@ -27,6 +27,9 @@ pub struct DemoArgs {
     /// pseudo-LiDAR points.
     #[arg(long)]
     pub stereo: bool,
+    /// Storage of the feature maps: f32, or f16 (f32 arithmetic).
+    #[arg(long, value_enum, default_value = "f32")]
+    pub precision: sphere::model::Precision,
     #[command(flatten)]
     pub backend: BackendArgs,
 }
@@ -53,6 +56,7 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
         no_overlap: false,
         anchors: None,
         no_gaussians: false,
+        precision: args.precision,
         dataset: Dataset::SemanticKitti,
         backend: args.backend.clone(),
     };

@@ -4,14 +4,18 @@
 //! Every shader file gets one explicit bind group layout, derived from its resource
 //! declarations with naga: all entry points of a file share it, so an entry point that
 //! leaves a binding unused still takes the same bind group (auto-derived layouts would
-//! drop that binding).
+//! drop that binding). A file's f16-storage variants (`#dtype` bindings bound to f16
+//! tensors) are modules of their own.
 
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 
 use super::shaders;
 
-type Key = (String, String, Vec<(String, u64)>);
+type Key = (String, String, Vec<(String, u64)>, Vec<u32>);
+
+/// A module: a shader file and the bindings its variant stores as f16.
+type ModuleKey = (String, Vec<u32>);
 
 /// A compiled entry point and the layout its bind group must follow.
 #[derive(Clone)]
@@ -32,7 +36,7 @@ struct Module {
 /// A cache of shader modules and compute pipelines.
 #[derive(Default)]
 pub struct PipelineCache {
-    modules: Mutex<HashMap<String, Arc<Module>>>,
+    modules: Mutex<HashMap<ModuleKey, Arc<Module>>>,
     pipelines: Mutex<HashMap<Key, Kernel>>,
 }
 
@@ -76,13 +80,15 @@ fn layout_entries(module: &naga::Module) -> Result<Vec<wgpu::BindGroupLayoutEntr
 }
 
 impl PipelineCache {
-    /// The kernel for `entry` of `shader` with `constants`, compiling it on first use.
+    /// The kernel for `entry` of `shader` with `constants`, its `#dtype` bindings in
+    /// `half` (sorted) f16, compiling it on first use.
     pub fn get(
         &self,
         device: &wgpu::Device,
         shader: &str,
         entry: &str,
         constants: &[(&str, f64)],
+        half: &[u32],
     ) -> Result<Kernel, String> {
         let key: Key = (
             shader.to_string(),
@@ -91,11 +97,12 @@ impl PipelineCache {
                 .iter()
                 .map(|(n, v)| (n.to_string(), v.to_bits()))
                 .collect(),
+            half.to_vec(),
         );
         if let Some(k) = self.pipelines.lock().expect("cache lock").get(&key) {
             return Ok(k.clone());
         }
-        let module = self.module(device, shader)?;
+        let module = self.module(device, shader, half)?;
         let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
             label: Some(&format!("{shader}:{entry}")),
             layout: Some(&module.pipeline_layout),
@@ -119,12 +126,18 @@ impl PipelineCache {
         Ok(kernel)
     }
 
-    fn module(&self, device: &wgpu::Device, shader: &str) -> Result<Arc<Module>, String> {
-        if let Some(m) = self.modules.lock().expect("cache lock").get(shader) {
+    fn module(
+        &self,
+        device: &wgpu::Device,
+        shader: &str,
+        half: &[u32],
+    ) -> Result<Arc<Module>, String> {
+        let key: ModuleKey = (shader.to_string(), half.to_vec());
+        if let Some(m) = self.modules.lock().expect("cache lock").get(&key) {
             return Ok(m.clone());
         }
-        let code = shaders::expand(shader)?.code;
-        let parsed = shaders::validate(shader)?;
+        let code = shaders::expand_variant(shader, half)?.code;
+        let parsed = shaders::validate_variant(shader, half)?;
         let entries = layout_entries(&parsed).map_err(|e| format!("shaders/{shader}: {e}"))?;
         let bind_layout = Arc::new(device.create_bind_group_layout(
             &wgpu::BindGroupLayoutDescriptor {
@@ -162,7 +175,7 @@ impl PipelineCache {
         self.modules
             .lock()
             .expect("cache lock")
-            .insert(shader.to_string(), module.clone());
+            .insert(key, module.clone());
         Ok(module)
     }
 

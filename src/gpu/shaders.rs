@@ -1,6 +1,11 @@
 //! The WGSL sources in shaders/, embedded at build time, with `#include "file.wgsl"`
 //! lines expanded, and their validation by naga with errors mapped back to the
 //! original file and line.
+//!
+//! Storage dtypes: a line `#dtype XT 1` declares `alias XT` as the element type of the
+//! tensor bound at binding 1: `f32`, or `f16` when the executor binds an f16 tensor
+//! there (the f16 storage mode; the variant then starts with `enable f16;`). Kernels
+//! load such tensors as `f32(x[i])` and store `XT(v)`, so they compute in f32 either way.
 
 use std::collections::HashSet;
 
@@ -123,25 +128,64 @@ fn embedded(name: &str) -> Option<String> {
     source(name).map(str::to_string)
 }
 
-/// Expands `#include "x.wgsl"` lines (each file included at most once).
+/// Expands `#include "x.wgsl"` lines (each file included at most once), every
+/// `#dtype` alias f32.
 pub fn expand(name: &str) -> Result<Expanded, String> {
-    expand_with(name, &embedded)
+    expand_with(name, &embedded, &[])
 }
 
-/// Like [`expand`], reading files through `lookup` (tests feed broken shaders).
-pub fn expand_with(name: &str, lookup: Lookup) -> Result<Expanded, String> {
+/// The variant of a shader whose `#dtype` aliases of the bindings in `half` are f16.
+pub fn expand_variant(name: &str, half: &[u32]) -> Result<Expanded, String> {
+    expand_with(name, &embedded, half)
+}
+
+/// The bindings whose element type a shader leaves to the bound tensor (`#dtype`).
+pub fn dtype_bindings(name: &str) -> Result<Vec<u32>, String> {
+    let exp = expand(name)?;
+    let mut out = Vec::new();
+    for (line, (file, l)) in exp.code.lines().zip(&exp.origin) {
+        if let Some((_, rest)) = line.split_once("// #dtype") {
+            let (_, binding) = parse_dtype(rest).map_err(|e| format!("shaders/{file}:{l}: {e}"))?;
+            out.push(binding);
+        }
+    }
+    Ok(out)
+}
+
+/// `XT 1` -> ("XT", 1).
+fn parse_dtype(rest: &str) -> Result<(&str, u32), String> {
+    let mut words = rest.split_whitespace();
+    match (
+        words.next(),
+        words.next().and_then(|b| b.parse().ok()),
+        words.next(),
+    ) {
+        (Some(alias), Some(binding), None) => Ok((alias, binding)),
+        _ => Err(format!(
+            "#dtype wants an alias and a binding number, got {rest:?}"
+        )),
+    }
+}
+
+/// Like [`expand_variant`], reading files through `lookup` (tests feed broken shaders).
+pub fn expand_with(name: &str, lookup: Lookup, half: &[u32]) -> Result<Expanded, String> {
     let mut out = Expanded {
         code: String::new(),
         origin: Vec::new(),
     };
+    if !half.is_empty() {
+        out.code.push_str("enable f16;\n");
+        out.origin.push((name.to_string(), 0));
+    }
     let mut seen = HashSet::new();
-    expand_into(name, lookup, &mut out, &mut seen)?;
+    expand_into(name, lookup, half, &mut out, &mut seen)?;
     Ok(out)
 }
 
 fn expand_into(
     name: &str,
     lookup: Lookup,
+    half: &[u32],
     out: &mut Expanded,
     seen: &mut HashSet<String>,
 ) -> Result<(), String> {
@@ -152,8 +196,21 @@ fn expand_into(
     for (i, line) in src.lines().enumerate() {
         if let Some(rest) = line.trim().strip_prefix("#include") {
             let inc = rest.trim().trim_matches('"');
-            expand_into(inc, lookup, out, seen)
+            expand_into(inc, lookup, half, out, seen)
                 .map_err(|e| format!("shaders/{name}:{}: {e}", i + 1))?;
+        } else if let Some(rest) = line.trim().strip_prefix("#dtype") {
+            let (alias, binding) =
+                parse_dtype(rest).map_err(|e| format!("shaders/{name}:{}: {e}", i + 1))?;
+            let ty = if half.contains(&binding) {
+                "f16"
+            } else {
+                "f32"
+            };
+            // The directive stays as a comment, so that dtype_bindings can find it.
+            out.code.push_str(&format!(
+                "alias {alias} = {ty}; // #dtype {alias} {binding}\n"
+            ));
+            out.origin.push((name.to_string(), i + 1));
         } else {
             out.code.push_str(line);
             out.code.push('\n');
@@ -165,12 +222,17 @@ fn expand_into(
 
 /// Parses and validates a shader with naga; the error names the file and line.
 pub fn validate(name: &str) -> Result<naga::Module, String> {
-    validate_with(name, &embedded)
+    validate_with(name, &embedded, &[])
 }
 
-/// Like [`validate`], reading files through `lookup`.
-pub fn validate_with(name: &str, lookup: Lookup) -> Result<naga::Module, String> {
-    let exp = expand_with(name, lookup)?;
+/// Validates a variant ([`expand_variant`]).
+pub fn validate_variant(name: &str, half: &[u32]) -> Result<naga::Module, String> {
+    validate_with(name, &embedded, half)
+}
+
+/// Like [`validate_variant`], reading files through `lookup`.
+pub fn validate_with(name: &str, lookup: Lookup, half: &[u32]) -> Result<naga::Module, String> {
+    let exp = expand_with(name, lookup, half)?;
     let module = naga::front::wgsl::parse_str(&exp.code).map_err(|e| {
         let line = e
             .location(&exp.code)

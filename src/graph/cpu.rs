@@ -5,7 +5,9 @@ use std::time::Instant;
 
 use super::profile::{NodeTime, Profile};
 use super::{Graph, GraphError, ValueId, ValueKind};
-use crate::tensor::HostTensor;
+use crate::ops::cast::cast_cpu;
+use crate::ops::Op;
+use crate::tensor::{DType, HostTensor};
 
 pub struct CpuExecutor {
     graph: Graph,
@@ -72,12 +74,38 @@ impl CpuExecutor {
             let node = &self.graph.nodes[n];
             let start = Instant::now();
             let outs = {
-                let ins: Vec<&HostTensor> = node.inputs.iter().map(|v| &live[v]).collect();
-                if self.fast {
+                // f16 storage: the references compute in f32 on the widened values, and
+                // an f16 output is rounded once, as the kernels store it.
+                let cast = matches!(node.op, Op::Cast { .. });
+                let widened: Vec<Option<HostTensor>> = node
+                    .inputs
+                    .iter()
+                    .map(|v| {
+                        let t = &live[v];
+                        (!cast && t.dtype() == DType::F16).then(|| cast_cpu(t, DType::F32))
+                    })
+                    .collect();
+                let ins: Vec<&HostTensor> = node
+                    .inputs
+                    .iter()
+                    .zip(&widened)
+                    .map(|(v, w)| w.as_ref().unwrap_or(&live[v]))
+                    .collect();
+                let outs = if self.fast {
                     node.op.cpu_fast(&ins)
                 } else {
                     node.op.cpu(&ins)
-                }
+                };
+                outs.into_iter()
+                    .zip(&node.outputs)
+                    .map(|(t, v)| {
+                        if self.graph.values[v.0].dtype == DType::F16 && t.dtype() == DType::F32 {
+                            cast_cpu(&t, DType::F16)
+                        } else {
+                            t
+                        }
+                    })
+                    .collect::<Vec<_>>()
             };
             let seconds = start.elapsed().as_secs_f64();
             let in_shapes: Vec<&[usize]> = node

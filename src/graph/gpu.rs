@@ -10,10 +10,10 @@ use wgpu::util::DeviceExt;
 use super::planner::{self, MemoryPlan};
 use super::profile::{NodeTime, Profile};
 use super::{Graph, GraphError, ValueId, ValueKind};
-use crate::gpu::{GpuContext, GpuError};
-use crate::ops::launch::{split_rows, Bind, TensorDesc, WORKGROUP_SIZE};
+use crate::gpu::{shaders, GpuContext, GpuError};
+use crate::ops::launch::{split_rows, Bind, Launch, TensorDesc, WORKGROUP_SIZE};
 use crate::ops::OpError;
-use crate::tensor::HostTensor;
+use crate::tensor::{DType, HostTensor};
 
 /// wgpu allows at most this many queries in one query set.
 const MAX_QUERIES_PER_SET: usize = 4096;
@@ -62,6 +62,37 @@ pub struct GpuExecutor {
 fn part_bytes(d: &TensorDesc, part: usize) -> u64 {
     let n = d.parts[part].len() * d.row_len();
     ((n * d.dtype.size()) as u64).div_ceil(4).max(1) * 4
+}
+
+/// The bindings of a launch that hold f16 tensors, checked against the `#dtype`
+/// bindings of its shader: an f16 tensor where a kernel reads f32 is a graph bug.
+fn half_bindings(
+    l: &Launch,
+    inputs: &[ValueId],
+    outputs: &[ValueId],
+    descs: &[TensorDesc],
+) -> Result<Vec<u32>, String> {
+    let mut half = Vec::new();
+    for (i, b) in l.binds.iter().enumerate() {
+        let v = match b {
+            Bind::Input { input, .. } => inputs[*input],
+            Bind::Output { output, .. } => outputs[*output],
+            Bind::Const(_) => continue,
+        };
+        if descs[v.0].dtype == DType::F16 {
+            half.push(i as u32 + 1);
+        }
+    }
+    if !half.is_empty() {
+        let generic = shaders::dtype_bindings(l.shader)?;
+        if let Some(b) = half.iter().find(|b| !generic.contains(b)) {
+            return Err(format!(
+                "{}: binding {b} holds an f16 tensor but the kernel reads it as f32",
+                l.shader
+            ));
+        }
+    }
+    Ok(half)
 }
 
 fn op_error(graph: &Graph, node: usize, msg: impl Into<String>) -> GraphError {
@@ -204,9 +235,18 @@ impl GpuExecutor {
                         format!("{} threads is too many for one launch", l.threads),
                     ));
                 }
+                let half = half_bindings(&l, &node.inputs, &node.outputs, &descs)
+                    .map_err(|e| op_error(&graph, n, e))?;
+                if !half.is_empty() && !ctx.features.contains(wgpu::Features::SHADER_F16) {
+                    return Err(op_error(
+                        &graph,
+                        n,
+                        "f16 storage needs an adapter with SHADER_F16 (use --precision f32)",
+                    ));
+                }
                 let kernel = ctx
                     .pipelines
-                    .get(device, l.shader, l.entry, &l.constants)
+                    .get(device, l.shader, l.entry, &l.constants, &half)
                     .map_err(|e| op_error(&graph, n, e))?;
                 let uniform = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
                     label: Some("params"),

@@ -38,6 +38,29 @@ pub struct EngineOptions {
     pub keep_stages: bool,
     /// Add the Gaussians' logits to the voxel head's (off: V_voxel alone, an ablation).
     pub with_gaussians: bool,
+    /// How activations are stored (SPEC §3): f32, or f16 with f32 arithmetic.
+    pub precision: Precision,
+}
+
+/// The storage of activations (SPEC §3 "Numbers", §9 tolerances).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum Precision {
+    /// Everything f32.
+    #[default]
+    F32,
+    /// Feature maps stored as f16 (half the memory and bandwidth), all sums in f32;
+    /// weights stay f32. Needs SHADER_F16 on a GPU adapter.
+    F16,
+}
+
+impl Precision {
+    /// The dtype feature maps are stored in.
+    pub fn storage(self) -> DType {
+        match self {
+            Precision::F32 => DType::F32,
+            Precision::F16 => DType::F16,
+        }
+    }
 }
 
 impl Default for EngineOptions {
@@ -45,6 +68,7 @@ impl Default for EngineOptions {
         Self {
             keep_stages: false,
             with_gaussians: true,
+            precision: Precision::F32,
         }
     }
 }
@@ -127,6 +151,15 @@ pub struct Engine {
     last_profile: Option<Profile>,
 }
 
+/// f16 tensors (f16 storage) as f32, others as they are.
+fn widened(t: HostTensor) -> HostTensor {
+    if t.dtype() == DType::F16 {
+        crate::ops::cast::cast_cpu(&t, DType::F32)
+    } else {
+        t
+    }
+}
+
 fn to_u8(t: &HostTensor) -> Vec<u8> {
     match &t.data {
         TensorData::U32(v) => v.iter().map(|&x| x as u8).collect(),
@@ -147,11 +180,7 @@ impl Engine {
 
         let mut g = Graph::new();
         let pixels = g.input("pixels", &[cfg.image_height, cfg.image_width], DType::U32);
-        let mut b = Builder {
-            g: &mut g,
-            w: weights,
-            stages: Vec::new(),
-        };
+        let mut b = Builder::new(&mut g, weights, options.precision.storage());
         let f_img = image::encoder(&mut b, cfg, pixels)?;
         g.output(f_img);
         let f_shape = g.value(f_img).shape.clone();
@@ -162,7 +191,7 @@ impl Engine {
         let features = g.input(
             "features",
             &[t, f_shape[0], f_shape[1], f_shape[2]],
-            DType::F32,
+            options.precision.storage(),
         );
         let projections = g.input(
             "projections",
@@ -173,11 +202,7 @@ impl Engine {
         let occupancy = cfg
             .depth_branch
             .then(|| g.input("O", &[1, x, y, z], DType::F32));
-        let mut b = Builder {
-            g: &mut g,
-            w: weights,
-            stages: Vec::new(),
-        };
+        let mut b = Builder::new(&mut g, weights, options.precision.storage());
         let (f_lift, fov) = lift::lift(&mut b, cfg, features, projections)?;
         let f3d = lift::fuse(&mut b, cfg, f_lift, occupancy)?;
         let f_voxel = voxel::voxel_branch(&mut b, f3d)?;
@@ -235,8 +260,16 @@ impl Engine {
         })
     }
 
-    /// Image features `[C, Hf, Wf]` of one image (cropped to the config's size).
+    /// Image features `[C, Hf, Wf]` of one image (cropped to the config's size), f32.
     pub fn encode_image(
+        &mut self,
+        img: &crate::data::image::RgbImage,
+    ) -> Result<HostTensor, EngineError> {
+        self.encode_stored(img).map(widened)
+    }
+
+    /// [`Engine::encode_image`] in the storage dtype (f16 in the f16 mode).
+    fn encode_stored(
         &mut self,
         img: &crate::data::image::RgbImage,
     ) -> Result<HostTensor, EngineError> {
@@ -273,12 +306,12 @@ impl Engine {
         }
         let mut stages = BTreeMap::new();
         let mut image_profile: Option<Profile> = None;
-        let mut features: Option<Vec<f32>> = None;
+        let mut features: Option<Vec<u8>> = None;
         let mut per = 0;
         let mut shape = Vec::new();
         for (t, view) in frame.views.iter().enumerate() {
             let Some(view) = view else { continue };
-            let f = self.encode_image(&view.image)?;
+            let f = self.encode_stored(&view.image)?;
             if let Some(p) = self.image.profile() {
                 match &mut image_profile {
                     None => image_profile = Some(p.clone()),
@@ -290,19 +323,22 @@ impl Engine {
                     }
                 }
             }
+            // Views stay in the storage dtype: the bytes are concatenated.
+            let bytes = f.to_bytes();
             let buf = features.get_or_insert_with(|| {
-                per = f.len();
+                per = bytes.len();
                 shape = f.shape.clone();
-                vec![0.0; per * cfg.frames.len()]
+                vec![0; per * cfg.frames.len()]
             });
-            buf[t * per..(t + 1) * per].copy_from_slice(f.as_f32());
+            buf[t * per..(t + 1) * per].copy_from_slice(&bytes);
             if self.options.keep_stages {
-                stages.insert(format!("F_img.{}", cfg.frames[t]), f);
+                stages.insert(format!("F_img.{}", cfg.frames[t]), widened(f));
             }
         }
-        let features = HostTensor::f32(
+        let features = HostTensor::from_bytes(
             &[cfg.frames.len(), shape[0], shape[1], shape[2]],
-            features.expect("current view present"),
+            self.options.precision.storage(),
+            &features.expect("current view present"),
         );
         let projections = projection_tensor(&frame.views);
         let occ = occupancy(&cfg, frame.points.as_deref().unwrap_or(&[]));
@@ -340,7 +376,7 @@ impl Engine {
         };
         if self.options.keep_stages {
             for (name, t) in self.outputs.iter().zip(outs) {
-                pred.stages.insert(name.clone(), t);
+                pred.stages.insert(name.clone(), widened(t));
             }
         }
         Ok(pred)

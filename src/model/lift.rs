@@ -23,7 +23,7 @@ pub fn lift(
         image: [cfg.image_height, cfg.image_width],
         stride: IMAGE_STRIDE,
     };
-    let out = b.g.node("lift", Op::Lift(op), &[features, projections])?;
+    let out = b.node("lift", Op::Lift(op), &[features, projections])?;
     Ok((b.stage("F_lift", out[0]), b.stage("fov_mask", out[1])))
 }
 
@@ -53,13 +53,13 @@ pub fn fuse(
             let d = b.conv_bn("depth.conv2", "depth.bn2", d, 1, 1, RELU)?;
             let d = b.stage("F_depth", d);
             let part = Conv::new(split(c, cin), None, 1, 0);
-            Some(b.g.add("lift.fuse.depth", Op::Conv(part), &[d])?)
+            Some(b.conv("lift.fuse.depth", part, &[d])?)
         }
         None => None,
     };
     let main = Conv::new(split(0, c), Some(bias), 1, 0).with_residual(residual.is_some());
     let mut ins = vec![f_lift];
     ins.extend(residual);
-    let f3d = b.g.add("lift.fuse", Op::Conv(main), &ins)?;
+    let f3d = b.conv("lift.fuse", main, &ins)?;
     Ok(b.stage("F_3D", f3d))
 }

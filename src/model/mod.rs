@@ -18,6 +18,6 @@ pub mod voxel;
 pub mod weights;
 
 pub use config::{Config, Similarity};
-pub use engine::{Engine, EngineError, EngineOptions, Prediction};
+pub use engine::{Engine, EngineError, EngineOptions, Precision, Prediction};
 pub use frame::{FrameInput, View};
 pub use weights::{Weights, WeightsError};

@@ -37,8 +37,7 @@ pub fn head(
         with_gaussians,
         keep_logits,
     };
-    let out =
-        b.g.node("head", Op::HeadSplat(op), &[f_fused, gaussians, f_exp])?;
+    let out = b.node("head", Op::HeadSplat(op), &[f_fused, gaussians, f_exp])?;
     if keep_logits {
         b.stage("V_voxel", out[2]);
         b.stage("V_gauss", out[3]);

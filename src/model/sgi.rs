@@ -15,11 +15,9 @@ pub fn anchors_and_gaussians(
     f_fused: ValueId,
     m_sim: ValueId,
 ) -> Result<(ValueId, ValueId, ValueId), GraphError> {
-    let top =
-        b.g.node("sgi.topk", Op::TopK(TopK { k: cfg.anchors }), &[m_sim])?;
+    let top = b.node("sgi.topk", Op::TopK(TopK { k: cfg.anchors }), &[m_sim])?;
     let p_anc = b.stage("P_anc", top[0]);
-    let f_anc =
-        b.g.add("sgi.gather", Op::GatherColumns, &[f_fused, p_anc])?;
+    let f_anc = b.add("sgi.gather", Op::GatherColumns, &[f_fused, p_anc])?;
     let f_anc = b.stage("F_anc", f_anc);
     let h = b.linear("gs.fc1", f_anc, true)?;
     let raw = b.linear("gs.fc2", h, false)?;
@@ -28,7 +26,6 @@ pub fn anchors_and_gaussians(
         grid: cfg.feature_grid,
         scale_max: cfg.scale_max,
     };
-    let g =
-        b.g.add("sgi.gaussians", Op::GaussianParams(op), &[raw, p_anc])?;
+    let g = b.add("sgi.gaussians", Op::GaussianParams(op), &[raw, p_anc])?;
     Ok((p_anc, f_anc, b.stage("gaussians", g)))
 }

@@ -22,8 +22,7 @@ pub fn tpv_branch(
         ("yz", 1, "Pool_YZ", "F_YZ"),
         ("zx", 2, "Pool_ZX", "F_ZX"),
     ] {
-        let pooled =
-            b.g.add(&format!("tpv.{name}.pool"), Op::MaxAxis { axis }, &[f3d])?;
+        let pooled = b.add(&format!("tpv.{name}.pool"), Op::MaxAxis { axis }, &[f3d])?;
         let pooled = b.stage(pool_name, pooled);
         let h = b.conv_bn(
             &format!("tpv.{name}.conv1"),
@@ -44,12 +43,12 @@ pub fn tpv_branch(
         planes.push(b.stage(out_name, h));
     }
     let logits = b.conv_bias("tpv.weight", f_voxel, 0, LINEAR)?;
-    let w = b.g.add("tpv.softmax", Op::Softmax, &[logits])?;
+    let w = b.add("tpv.softmax", Op::Softmax, &[logits])?;
     let w = b.stage("w", w);
     let op = TpvFuse {
         cosine: cfg.similarity == Similarity::Cosine,
     };
-    let out = b.g.node(
+    let out = b.node(
         "tpv.fuse",
         Op::TpvFuse(op),
         &[w, planes[0], planes[1], planes[2], f_voxel],

@@ -1,5 +1,5 @@
-//! f32 <-> f16 conversion. f16 tensors live on the device as pairs packed into 32-bit
-//! words (element 2i in the low half), the layout WGSL's `pack2x16float` uses.
+//! f32 <-> f16 conversion (f16 storage). f16 tensors live on the device as WGSL f16
+//! arrays: pairs in 32-bit words, element 2i in the low half.
 
 use half::f16;
 
@@ -26,14 +26,9 @@ pub fn cast_cpu(x: &HostTensor, to: DType) -> HostTensor {
     }
 }
 
-pub fn launch(n: usize, to: DType) -> Launch {
-    let (entry, threads) = if to == DType::F16 {
-        ("to_f16", n.div_ceil(2))
-    } else {
-        ("to_f32", n)
-    };
-    Launch::new("cast.wgsl", entry, &[n as u32])
+pub fn launch(n: usize) -> Launch {
+    Launch::new("cast.wgsl", "main", &[n as u32])
         .bind(Bind::Input { input: 0, part: 0 })
         .bind(Bind::Output { output: 0, part: 0 })
-        .threads(threads as u64)
+        .threads(n as u64)
 }

@@ -14,12 +14,17 @@
 //!
 //! Large tensors: input parts (ranges of input channels) are summed into the output
 //! by successive launches; output parts (ranges of output channels) launch separately.
+//!
+//! f16 storage: input and residual may be f16 or f32 and the output is `out`. The sums
+//! are f32 throughout: with an f16 output, conv_tiled.wgsl keeps the partial sums of
+//! input-channel chunks in an f32 scratch (the op's second output, one block of 16
+//! channels) and rounds once, when the last chunk applies the epilogue.
 
 use std::sync::Arc;
 
 use super::launch::{Bind, DeviceCaps, Launch, TensorDesc, UNIFORM_ARRAY_FLOATS};
 use super::{op_err, OpError};
-use crate::tensor::HostTensor;
+use crate::tensor::{DType, HostTensor};
 
 /// Output channels per launch of conv_tiled.wgsl (its 16 accumulator rows).
 const TILE_OC: usize = 16;
@@ -37,6 +42,8 @@ pub struct Conv {
     pub relu: bool,
     /// Whether the op takes a second input added before the ReLU.
     pub residual: bool,
+    /// The output's dtype: f32, or f16 (storage; the sums stay f32).
+    pub out: DType,
 }
 
 /// Geometry normalised to three spatial axes.
@@ -76,7 +83,13 @@ impl Conv {
             padding: vec![padding; dims],
             relu: false,
             residual: false,
+            out: DType::F32,
         }
+    }
+    /// Stores the output as `dtype` (f32 or f16).
+    pub fn storing(mut self, dtype: DType) -> Self {
+        self.out = dtype;
+        self
     }
     pub fn relu(mut self, on: bool) -> Self {
         self.relu = on;
@@ -161,7 +174,30 @@ impl Conv {
         Ok(s)
     }
 
-    /// CPU reference: direct convolution, zero padding.
+    /// The f32 scratch of an f16 output: partial sums of one block of 16 channels when
+    /// its weights overflow the tiled kernel's uniform array (input-channel chunks), else
+    /// one word.
+    pub fn scratch_shape(&self, out_shape: &[usize]) -> Option<Vec<usize>> {
+        let chunked = self.weight.shape[1..].iter().product::<usize>() * TILE_OC > TILE_WEIGHTS;
+        (self.out == DType::F16).then(|| {
+            if chunked {
+                vec![TILE_OC, out_shape[1..].iter().product()]
+            } else {
+                vec![1]
+            }
+        })
+    }
+
+    /// The outputs of a CPU run: `y`, and the (zero) scratch of an f16 output.
+    pub fn with_scratch(&self, y: HostTensor) -> Vec<HostTensor> {
+        let scratch = self
+            .scratch_shape(&y.shape)
+            .map(|s| HostTensor::zeros(&s, DType::F32));
+        std::iter::once(y).chain(scratch).collect()
+    }
+
+    /// CPU reference: direct convolution, zero padding (f32 inputs; the cpu executor
+    /// widens f16 tensors and rounds f16 outputs).
     pub fn cpu(&self, x: &HostTensor, residual: Option<&HostTensor>) -> HostTensor {
         let g = self.geom(&x.shape).expect("shape checked by the graph");
         let out_shape = self.out_shape(&x.shape).expect("checked");
@@ -274,7 +310,13 @@ impl Conv {
 
     /// conv_tiled.wgsl: one launch per (output part, block of TILE_OC output channels,
     /// chunk of input channels whose weights fit the kernel's uniform array).
-    fn tiled_launches(&self, g: &Geom, x: &TensorDesc, y: &TensorDesc) -> Vec<Launch> {
+    fn tiled_launches(
+        &self,
+        g: &Geom,
+        x: &TensorDesc,
+        y: &TensorDesc,
+        scratch_desc: Option<&TensorDesc>,
+    ) -> Result<Vec<Launch>, OpError> {
         let taps = g.k[0] * g.k[1] * g.k[2];
         let k1 = g.k == [1, 1, 1] && g.p == [0, 0, 0];
         let pointwise = k1 && g.s == [1, 1, 1];
@@ -302,93 +344,148 @@ impl Conv {
         } else {
             ("main", false)
         };
+        // An f16 output keeps one block's partial sums in the f32 scratch (output 1).
+        let partial = self.out == DType::F16;
+        let scratch = if partial {
+            Bind::Output { output: 1, part: 0 }
+        } else {
+            Bind::Const(Arc::new(vec![0u8; 16]))
+        };
+        let n_parts = x.parts.len();
+        // Input channels per launch: all of a part's when a block's weights fit the
+        // uniform array, else chunks.
+        let chunk_of = |ics: &std::ops::Range<usize>| {
+            if ics.len() * taps * TILE_OC <= TILE_WEIGHTS {
+                ics.len()
+            } else {
+                TILE_WEIGHTS / (TILE_OC * taps)
+            }
+        };
+        let positions: usize = y.shape[1..].iter().product();
+        let chunked = x.parts.len() > 1 || x.shape[0] * taps * TILE_OC > TILE_WEIGHTS;
+        if let Some(d) = scratch_desc.filter(|_| chunked) {
+            if !d.is_single() || d.numel() < TILE_OC * positions {
+                return op_err(format!(
+                    "conv to f16 {:?}: its partial sums need an f32 scratch of 16 channels \
+                     in one storage binding",
+                    y.shape
+                ));
+            }
+        }
         let mut out = Vec::new();
         for (po, ocs) in y.parts.iter().enumerate() {
             let bias = self.bias_bind(ocs.clone());
             let n_blocks = ocs.len().div_ceil(TILE_OC);
-            let n_parts = x.parts.len();
-            for (pi, ics) in x.parts.iter().enumerate() {
-                // Several whole channel blocks per launch when a block's weights for all
-                // of the part's input channels fit the uniform array (small late layers:
-                // few positions, many channels); else one block and chunks of channels.
-                let block_floats = ics.len() * taps * TILE_OC;
-                let (per_launch, chunk) = if block_floats <= TILE_WEIGHTS {
-                    ((TILE_WEIGHTS / block_floats).min(n_blocks), ics.len())
-                } else {
-                    (1, TILE_WEIGHTS / (TILE_OC * taps))
-                };
-                for b0 in (0..n_blocks).step_by(per_launch) {
-                    let blocks = per_launch.min(n_blocks - b0);
-                    for ic0 in (0..ics.len()).step_by(chunk) {
-                        let n_ic = chunk.min(ics.len() - ic0);
-                        let first = pi == 0 && ic0 == 0;
-                        let last = pi + 1 == n_parts && ic0 + n_ic == ics.len();
-                        // [block, chunk IC, kd, kh, kw, TILE_OC], zero-padded to the
-                        // array size (channels past the part's end are zero).
-                        let mut packed = vec![0.0f32; TILE_WEIGHTS];
-                        for bl in 0..blocks {
-                            for li in 0..n_ic {
-                                let ic = ics.start + ic0 + li;
-                                for t in 0..taps {
-                                    let dst = ((bl * n_ic + li) * taps + t) * TILE_OC;
-                                    for lo in 0..TILE_OC {
-                                        let oc = (b0 + bl) * TILE_OC + lo;
-                                        if oc < ocs.len() {
-                                            packed[dst + lo] =
-                                                w[((ocs.start + oc) * g.ic + ic) * taps + t];
-                                        }
-                                    }
-                                }
-                            }
+            // The launches as (input part, first block, blocks, first IC of the part, ICs).
+            let mut seq = Vec::new();
+            if partial && n_parts > 1 {
+                // Block by block, so that one block's partial sums are finished before
+                // the next block's start.
+                for b0 in 0..n_blocks {
+                    for (pi, ics) in x.parts.iter().enumerate() {
+                        let chunk = chunk_of(ics);
+                        for ic0 in (0..ics.len()).step_by(chunk) {
+                            seq.push((pi, b0, 1, ic0, chunk.min(ics.len() - ic0)));
                         }
-                        let mut params = g.words(n_ic, ocs.len());
-                        params.extend([
-                            (b0 * TILE_OC) as u32,
-                            ic0 as u32,
-                            blocks as u32,
-                            per_block as u32,
-                            !first as u32,
-                            last as u32,
-                            (last && self.relu) as u32,
-                            (last && self.residual) as u32,
-                        ]);
-                        out.push(
-                            Launch::new("conv_tiled.wgsl", entry, &params)
-                                .bind(Bind::Input { input: 0, part: pi })
-                                .bind(Bind::Const(Arc::new(
-                                    bytemuck::cast_slice(&packed).to_vec(),
-                                )))
-                                .bind(bias.clone())
-                                .bind(self.residual_bind(po))
-                                .bind(Bind::Output {
-                                    output: 0,
-                                    part: po,
-                                })
-                                .bind(Bind::Input { input: 0, part: pi })
-                                .constant("ALIGNED", aligned as u8 as f64)
-                                .threads((blocks * per_block) as u64),
-                        );
+                    }
+                }
+            } else {
+                for (pi, ics) in x.parts.iter().enumerate() {
+                    // Several whole channel blocks per launch when a block's weights for
+                    // all of the part's input channels fit the uniform array (small late
+                    // layers: few positions, many channels); else one block and chunks.
+                    let chunk = chunk_of(ics);
+                    let per_launch = if chunk == ics.len() {
+                        (TILE_WEIGHTS / (ics.len() * taps * TILE_OC)).min(n_blocks)
+                    } else {
+                        1
+                    };
+                    for b0 in (0..n_blocks).step_by(per_launch) {
+                        for ic0 in (0..ics.len()).step_by(chunk) {
+                            let blocks = per_launch.min(n_blocks - b0);
+                            seq.push((pi, b0, blocks, ic0, chunk.min(ics.len() - ic0)));
+                        }
                     }
                 }
             }
+            for (pi, b0, blocks, ic0, n_ic) in seq {
+                let ics = &x.parts[pi];
+                let first = pi == 0 && ic0 == 0;
+                let last = pi + 1 == n_parts && ic0 + n_ic == ics.len();
+                // [block, chunk IC, kd, kh, kw, TILE_OC], zero-padded to the array size
+                // (channels past the part's end are zero).
+                let mut packed = vec![0.0f32; TILE_WEIGHTS];
+                for bl in 0..blocks {
+                    for li in 0..n_ic {
+                        let ic = ics.start + ic0 + li;
+                        for t in 0..taps {
+                            let dst = ((bl * n_ic + li) * taps + t) * TILE_OC;
+                            for lo in 0..TILE_OC {
+                                let oc = (b0 + bl) * TILE_OC + lo;
+                                if oc < ocs.len() {
+                                    packed[dst + lo] = w[((ocs.start + oc) * g.ic + ic) * taps + t];
+                                }
+                            }
+                        }
+                    }
+                }
+                let mut params = g.words(n_ic, ocs.len());
+                params.extend([
+                    (b0 * TILE_OC) as u32,
+                    ic0 as u32,
+                    blocks as u32,
+                    per_block as u32,
+                    !first as u32,
+                    last as u32,
+                    (last && self.relu) as u32,
+                    (last && self.residual) as u32,
+                    partial as u32,
+                ]);
+                out.push(
+                    Launch::new("conv_tiled.wgsl", entry, &params)
+                        .bind(Bind::Input { input: 0, part: pi })
+                        .bind(Bind::Const(Arc::new(
+                            bytemuck::cast_slice(&packed).to_vec(),
+                        )))
+                        .bind(bias.clone())
+                        .bind(self.residual_bind(po))
+                        .bind(Bind::Output {
+                            output: 0,
+                            part: po,
+                        })
+                        .bind(Bind::Input { input: 0, part: pi })
+                        .bind(scratch.clone())
+                        .constant("ALIGNED", aligned as u8 as f64)
+                        .threads((blocks * per_block) as u64),
+                );
+            }
         }
-        out
+        Ok(out)
     }
 
+    /// Launches on `x` giving `outs` (`y`, and the scratch of an f16 output).
     pub fn launches(
         &self,
         x: &TensorDesc,
-        y: &TensorDesc,
+        outs: &[TensorDesc],
         caps: DeviceCaps,
     ) -> Result<Vec<Launch>, OpError> {
+        let y = &outs[0];
         let g = self.geom(&x.shape)?;
         let npos = g.o[0] * g.o[1] * g.o[2];
         let pointwise = g.k == [1, 1, 1] && g.s == [1, 1, 1] && g.p == [0, 0, 0];
         if caps.subgroups && TILE_OC * g.k.iter().product::<usize>() <= TILE_WEIGHTS {
-            return Ok(self.tiled_launches(&g, x, y));
+            return self.tiled_launches(&g, x, y, outs.get(1));
         }
         if pointwise && x.is_single() && y.is_single() && g.ic % 4 == 0 && npos % 4 == 0 {
             return Ok(vec![self.pointwise_launch(&g, npos)]);
+        }
+        if self.out == DType::F16 && !x.is_single() {
+            return op_err(format!(
+                "conv input {:?} exceeds one storage binding: an f16 output then needs an \
+                 adapter with subgroups (or --precision f32)",
+                x.shape
+            ));
         }
         let mut out = Vec::new();
         for (po, ocs) in y.parts.iter().enumerate() {

@@ -115,6 +115,21 @@ impl Op {
         }
     }
 
+    /// Whether input `i` may be an f16 tensor (f16 storage; the op computes in f32).
+    pub fn reads_f16(&self, i: usize) -> bool {
+        match self {
+            Op::Conv(_) | Op::Cast { .. } => i < 2,
+            Op::MaxPool2d(_)
+            | Op::MaxAxis { .. }
+            | Op::Upsample3d { .. }
+            | Op::Softmax
+            | Op::Lift(_) => i == 0,
+            Op::TpvFuse(_) => true,
+            Op::GatherColumns | Op::HeadSplat(_) => i == 0,
+            _ => false,
+        }
+    }
+
     /// Output shapes and dtypes from input shapes and dtypes.
     pub fn infer(&self, ins: &[(&[usize], DType)]) -> Result<Vec<(Vec<usize>, DType)>, OpError> {
         let want = match self {
@@ -146,8 +161,21 @@ impl Op {
             }
             Ok(())
         };
+        // Ops with f16 storage take either float dtype (f16 tensors load as f32).
+        let float_in = |i: usize| -> Result<(), OpError> {
+            if !matches!(ins[i].1, DType::F32 | DType::F16) {
+                return op_err(format!(
+                    "{} input {i} must be f32 or f16, got {:?}",
+                    self.kind(),
+                    ins[i].1
+                ));
+            }
+            Ok(())
+        };
         let shape0 = ins[0].0;
         let out = |s: Vec<usize>| Ok(vec![(s, DType::F32)]);
+        // f16 storage: the output keeps the input's dtype.
+        let same = |s: Vec<usize>| Ok(vec![(s, ins[0].1)]);
         match self {
             Op::Unary(_) => {
                 f32_in(0)?;
@@ -181,10 +209,10 @@ impl Op {
                 l.shape(shape0).and_then(out)
             }
             Op::Conv(c) => {
-                f32_in(0)?;
+                float_in(0)?;
                 let s = c.out_shape(shape0)?;
                 if c.residual {
-                    f32_in(1)?;
+                    float_in(1)?;
                     if ins[1].0 != s.as_slice() {
                         return op_err(format!(
                             "conv residual has shape {:?}, output is {s:?}",
@@ -192,19 +220,23 @@ impl Op {
                         ));
                     }
                 }
-                out(s)
+                if !matches!(c.out, DType::F32 | DType::F16) {
+                    return op_err(format!("conv output must be f32 or f16, not {:?}", c.out));
+                }
+                let scratch = c.scratch_shape(&s).map(|sc| (sc, DType::F32));
+                Ok(std::iter::once((s, c.out)).chain(scratch).collect())
             }
             Op::MaxPool2d(p) => {
-                f32_in(0)?;
-                p.out_shape(shape0).and_then(out)
+                float_in(0)?;
+                p.out_shape(shape0).and_then(same)
             }
             Op::MaxAxis { axis } => {
-                f32_in(0)?;
-                pool::max_axis_shape(shape0, *axis).and_then(out)
+                float_in(0)?;
+                pool::max_axis_shape(shape0, *axis).and_then(same)
             }
             Op::Upsample3d { factor } => {
-                f32_in(0)?;
-                upsample::out_shape(shape0, *factor).and_then(out)
+                float_in(0)?;
+                upsample::out_shape(shape0, *factor).and_then(same)
             }
             Op::LayerNorm(n) => {
                 f32_in(0)?;
@@ -212,9 +244,9 @@ impl Op {
                 out(shape0.to_vec())
             }
             Op::Softmax => {
-                f32_in(0)?;
+                float_in(0)?;
                 reduce::channel_shape(shape0)?;
-                out(shape0.to_vec())
+                same(shape0.to_vec())
             }
             Op::Argmax => {
                 f32_in(0)?;
@@ -222,7 +254,7 @@ impl Op {
                 Ok(vec![(rest, DType::U32)])
             }
             Op::GatherColumns => {
-                f32_in(0)?;
+                float_in(0)?;
                 if ins[1].1 != DType::U32 || ins[1].0.len() != 1 {
                     return op_err("gather indices must be a 1-D u32 tensor");
                 }
@@ -237,20 +269,19 @@ impl Op {
                 n.out_shape(shape0).and_then(out)
             }
             Op::Lift(l) => {
-                f32_in(0)?;
+                float_in(0)?;
                 f32_in(1)?;
                 let s = l.shapes(ins[0].0, ins[1].0)?;
-                Ok(vec![(s[0].clone(), DType::F32), (s[1].clone(), DType::U32)])
+                Ok(vec![(s[0].clone(), ins[0].1), (s[1].clone(), DType::U32)])
             }
             Op::TpvFuse(t) => {
                 for i in 0..5 {
-                    f32_in(i)?;
+                    float_in(i)?;
                 }
                 let shapes: Vec<&[usize]> = ins.iter().map(|(s, _)| *s).collect();
-                Ok(t.shapes(&shapes)?
-                    .into_iter()
-                    .map(|s| (s, DType::F32))
-                    .collect())
+                // F_tpv and F_fused are stored like F_voxel; M_sim is f32.
+                let dtypes = [ins[4].1, ins[4].1, DType::F32];
+                Ok(t.shapes(&shapes)?.into_iter().zip(dtypes).collect())
             }
             Op::TopK(t) => {
                 f32_in(0)?;
@@ -265,7 +296,8 @@ impl Op {
                 g.shape(shape0, ins[1].0).and_then(out)
             }
             Op::HeadSplat(h) => {
-                for i in 0..3 {
+                float_in(0)?;
+                for i in 1..3 {
                     f32_in(i)?;
                 }
                 let shapes: Vec<&[usize]> = ins.iter().map(|(s, _)| *s).collect();
@@ -292,7 +324,7 @@ impl Op {
             Op::ChannelAffine(a) => a.cpu(x),
             Op::MatMul => matmul::matmul_cpu(x, ins[1], None, false),
             Op::Linear(l) => l.cpu(x),
-            Op::Conv(c) => c.cpu(x, ins.get(1).copied()),
+            Op::Conv(c) => return c.with_scratch(c.cpu(x, ins.get(1).copied())),
             Op::MaxPool2d(p) => p.cpu(x),
             Op::MaxAxis { axis } => pool::max_axis_cpu(x, *axis),
             Op::Upsample3d { factor } => upsample::trilinear_cpu(x, *factor),
@@ -315,7 +347,7 @@ impl Op {
     pub fn cpu_fast(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
         match self {
             Op::HeadSplat(h) => h.cpu_fast(ins[0], ins[1], ins[2]),
-            Op::Conv(c) => vec![fast::conv(c, ins[0], ins.get(1).copied())],
+            Op::Conv(c) => c.with_scratch(fast::conv(c, ins[0], ins.get(1).copied())),
             Op::MatMul => vec![fast::matmul(ins[0], ins[1], None, false)],
             Op::Linear(l) => vec![fast::linear(ins[0], &l.weight, l.bias.as_deref(), l.relu)],
             _ => self.cpu(ins),
@@ -353,7 +385,7 @@ impl Op {
             Op::ChannelAffine(a) => Ok(a.launches(&ins[0])),
             Op::MatMul => matmul::matmul_launches(&ins[0], &ins[1], &outs[0]),
             Op::Linear(l) => Ok(l.launches(&ins[0], &outs[0])),
-            Op::Conv(c) => c.launches(&ins[0], &outs[0], caps),
+            Op::Conv(c) => c.launches(&ins[0], outs, caps),
             Op::MaxPool2d(p) => Ok(vec![p.launch(&ins[0].shape, &outs[0].shape)]),
             Op::MaxAxis { axis } => Ok(vec![pool::max_axis_launch(&ins[0].shape, *axis)]),
             Op::Upsample3d { factor } => Ok(vec![upsample::launch(&ins[0].shape, *factor)]),
@@ -361,7 +393,7 @@ impl Op {
             Op::Softmax => Ok(vec![reduce::channel_launch("softmax", &ins[0].shape)]),
             Op::Argmax => Ok(vec![reduce::channel_launch("argmax", &ins[0].shape)]),
             Op::GatherColumns => Ok(vec![gather::launch(&ins[0].shape, ins[1].shape[0])]),
-            Op::Cast { to } => Ok(vec![cast::launch(ins[0].numel(), *to)]),
+            Op::Cast { .. } => Ok(vec![cast::launch(ins[0].numel())]),
             Op::ImageNormalize(n) => Ok(vec![n.launch(&ins[0].shape)]),
             Op::Lift(l) => Ok(vec![l.launch(&ins[0].shape)]),
             Op::TpvFuse(t) => Ok(vec![t.launch(&ins[4].shape)]),
