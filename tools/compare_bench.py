@@ -2,7 +2,7 @@
 """The engine against the PyTorch reference: same config, same weights, same threads.
 
     .venv-ref/bin/python tools/compare_bench.py CONFIG THREADS [--runs 1] [--torch-runs 3]
-        [--cpu] [--portable] [--bin target/release/sphere] [--out DIR] [--markdown]
+        [--cpu] [--portable] [--f16] [--bin target/release/sphere] [--out DIR] [--markdown]
         [--omp-wait passive]
 
 1. `sphere bench model --config CONFIG --write-weights DIR/CONFIG.safetensors --runs R
@@ -11,7 +11,8 @@
 2. with --cpu also `sphere bench model --backend cpu --weights <same>` (the Rust CPU
    backend; SPHERE_CPU_THREADS=THREADS), as an extra column; with --portable also the
    engine with SPHERE_NO_SUBGROUPS=1 (the kernels that need no subgroup operations,
-   i.e. what a device without them runs), as another.
+   i.e. what a device without them runs), as another; with --f16 the engine with
+   `--precision f16` (f16 storage of the feature maps), as another.
 3. `tools/bench_torch.py --config CONFIG --weights <same> --threads THREADS --json`
    (torch CPU, same machine).
 Then a table: stage | engine ms | torch ms | speed ratio (torch ms / engine ms: > 1
@@ -95,6 +96,8 @@ def main():
     ap.add_argument("--backend", default="auto", help="engine backend for the main column")
     ap.add_argument("--portable", action="store_true",
                     help="also the engine without subgroup kernels (SPHERE_NO_SUBGROUPS=1)")
+    ap.add_argument("--f16", action="store_true",
+                    help="also the engine with --precision f16 (f16 storage)")
     ap.add_argument("--bin", default=None)
     ap.add_argument("--out", default=os.path.join(ROOT, "out", "bench"))
     ap.add_argument("--markdown", action="store_true", help="print a markdown table")
@@ -107,9 +110,9 @@ def main():
     w = os.path.join(a.out, f"{a.config}.safetensors")
     sphere = pick_binary(a.bin)
     env = engine_env(a.threads)
-    def engine(name, backend, weights_flag, extra_env=None):
+    def engine(name, backend, weights_flag, extra_env=None, extra_args=()):
         cmd = [sphere, "bench", "model", "--config", a.config, "--backend", backend,
-               weights_flag, w, "--runs", str(a.runs), "--json"]
+               weights_flag, w, "--runs", str(a.runs), "--json", *extra_args]
         return run_json(cmd, {**env, **(extra_env or {})},
                         os.path.join(a.out, f"engine{name}-{tag}.json"))
 
@@ -118,6 +121,8 @@ def main():
     cpu = engine("-cpu", "cpu", "--weights") if a.cpu else None
     port = (engine("-portable", a.backend, "--weights", {"SPHERE_NO_SUBGROUPS": "1"})
             if a.portable else None)
+    half = (engine("-f16", a.backend, "--weights", extra_args=("--precision", "f16"))
+            if a.f16 else None)
     py = os.environ.get("SPHERE_TORCH_PYTHON", os.path.join(ROOT, ".venv-ref", "bin", "python"))
     tor = run_json([py, os.path.join(ROOT, "tools", "bench_torch.py"), "--config", a.config,
                     "--weights", w, "--threads", str(a.threads), "--runs", str(a.torch_runs),
@@ -125,39 +130,35 @@ def main():
                    os.path.join(a.out, f"torch-{tag}.json"))
 
     es, ts = stage_map(eng), stage_map(tor)
-    cs = stage_map(cpu) if cpu else {}
-    ps = stage_map(port) if port else {}
+    # Extra engine columns: (header, JSON).
+    extras = [(h, j) for h, j in (("engine cpu", cpu), ("portable", port), ("f16", half)) if j]
     stages = [s["stage"] for s in eng["stages"]]
     missing = set(ts) ^ set(stages)
     if missing:
         print(f"warning: stage names differ: {sorted(missing)}", file=sys.stderr)
 
     head = ["stage", "engine ms", "torch ms", "torch/engine"]
-    if cpu:
-        head += ["engine cpu ms", "torch/cpu"]
-    if port:
-        head += ["portable ms", "torch/portable"]
+    for h, _ in extras:
+        head += [f"{h} ms", f"torch/{h.split()[-1]}"]
     rows = []
 
     def ratio(t, e):
         return f"{t / e:.2f}x" if e and e > 0 else "-"
 
-    def row(name, e, t, c=None, p=None):
-        r = [name, f"{e * 1e3:.1f}", f"{t * 1e3:.1f}", ratio(t, e)]
-        if cpu:
-            r += [f"{c * 1e3:.1f}", ratio(t, c)]
-        if port:
-            r += [f"{p * 1e3:.1f}", ratio(t, p)]
+    def row(name, t, times):
+        r = [name, f"{times[0] * 1e3:.1f}", f"{t * 1e3:.1f}", ratio(t, times[0])]
+        for e in times[1:]:
+            r += [f"{e * 1e3:.1f}", ratio(t, e)]
         return r
 
+    runs = [eng] + [j for _, j in extras]
+    maps = [stage_map(j) for j in runs]
     for s in stages:
-        rows.append(row(s, es.get(s, 0.0), ts.get(s, 0.0), cs.get(s, 0.0), ps.get(s, 0.0)))
+        rows.append(row(s, ts.get(s, 0.0), [m.get(s, 0.0) for m in maps]))
     rows.append(row("**sum of stages**" if a.markdown else "sum of stages",
-                    sum(es.values()), sum(ts.values()), sum(cs.values()), sum(ps.values())))
+                    sum(ts.values()), [sum(m.values()) for m in maps]))
     rows.append(row("**median wall per frame**" if a.markdown else "median wall per frame",
-                    eng["median_seconds"], tor["median_seconds"],
-                    cpu["median_seconds"] if cpu else None,
-                    port["median_seconds"] if port else None))
+                    tor["median_seconds"], [j["median_seconds"] for j in runs]))
 
     print(f"config {a.config}, {a.threads} thread(s); engine: {eng['backend']} "
           f"({os.path.relpath(sphere, ROOT)}, runs {eng['runs']}); torch: {tor['backend']} "
@@ -175,12 +176,13 @@ def main():
         print(fmt(head))
         for r in rows:
             print(fmt(r))
-    pa, wb = eng.get("planned_activation_bytes"), eng.get("weight_bytes")
-    dev = None if pa is None or wb is None else pa + wb
-    print(f"memory: engine planned device {mib(dev)} (activations {mib(pa)} planned, "
-          f"{mib(eng.get('naive_activation_bytes'))} naive; weights {mib(wb)}), engine process "
-          f"peak RSS {mib(eng.get('peak_rss_bytes'))}; "
-          f"torch peak RSS {mib(tor['peak_rss_bytes'])} "
+    for name, j in [("engine", eng)] + [(h, j) for h, j in extras if h == "f16"]:
+        pa, wb = j.get("planned_activation_bytes"), j.get("weight_bytes")
+        dev = None if pa is None or wb is None else pa + wb
+        print(f"memory: {name} planned device {mib(dev)} (activations {mib(pa)} planned, "
+              f"{mib(j.get('naive_activation_bytes'))} naive; weights {mib(wb)}), process "
+              f"peak RSS {mib(j.get('peak_rss_bytes'))}")
+    print(f"memory: torch peak RSS {mib(tor['peak_rss_bytes'])} "
           f"({mib(tor['peak_rss_bytes'] - tor['rss_before_forward_bytes'])} above the "
           f"{mib(tor['rss_before_forward_bytes'])} before the first forward)")
 

@@ -73,40 +73,7 @@ impl CpuExecutor {
         for (step, &n) in self.order.iter().enumerate() {
             let node = &self.graph.nodes[n];
             let start = Instant::now();
-            let outs = {
-                // f16 storage: the references compute in f32 on the widened values, and
-                // an f16 output is rounded once, as the kernels store it.
-                let cast = matches!(node.op, Op::Cast { .. });
-                let widened: Vec<Option<HostTensor>> = node
-                    .inputs
-                    .iter()
-                    .map(|v| {
-                        let t = &live[v];
-                        (!cast && t.dtype() == DType::F16).then(|| cast_cpu(t, DType::F32))
-                    })
-                    .collect();
-                let ins: Vec<&HostTensor> = node
-                    .inputs
-                    .iter()
-                    .zip(&widened)
-                    .map(|(v, w)| w.as_ref().unwrap_or(&live[v]))
-                    .collect();
-                let outs = if self.fast {
-                    node.op.cpu_fast(&ins)
-                } else {
-                    node.op.cpu(&ins)
-                };
-                outs.into_iter()
-                    .zip(&node.outputs)
-                    .map(|(t, v)| {
-                        if self.graph.values[v.0].dtype == DType::F16 && t.dtype() == DType::F32 {
-                            cast_cpu(&t, DType::F16)
-                        } else {
-                            t
-                        }
-                    })
-                    .collect::<Vec<_>>()
-            };
+            let outs = self.run_node(n, &live);
             let seconds = start.elapsed().as_secs_f64();
             let in_shapes: Vec<&[usize]> = node
                 .inputs
@@ -136,6 +103,42 @@ impl CpuExecutor {
             .iter()
             .map(|v| live.remove(v).expect("outputs are kept live"))
             .collect())
+    }
+
+    /// Runs node `n` on the live values. f16 storage: the references compute in f32 on
+    /// the widened inputs, and an f16 output is rounded once, as the kernels store it.
+    fn run_node(&self, n: usize, live: &HashMap<ValueId, HostTensor>) -> Vec<HostTensor> {
+        let node = &self.graph.nodes[n];
+        let casts = matches!(node.op, Op::Cast { .. });
+        let widened: Vec<Option<HostTensor>> = node
+            .inputs
+            .iter()
+            .map(|v| {
+                let t = &live[v];
+                (!casts && t.dtype() == DType::F16).then(|| cast_cpu(t, DType::F32))
+            })
+            .collect();
+        let ins: Vec<&HostTensor> = node
+            .inputs
+            .iter()
+            .zip(&widened)
+            .map(|(v, w)| w.as_ref().unwrap_or(&live[v]))
+            .collect();
+        let outs = if self.fast {
+            node.op.cpu_fast(&ins)
+        } else {
+            node.op.cpu(&ins)
+        };
+        outs.into_iter()
+            .zip(&node.outputs)
+            .map(|(t, v)| {
+                if self.graph.values[v.0].dtype == DType::F16 && t.dtype() == DType::F32 {
+                    cast_cpu(&t, DType::F16)
+                } else {
+                    t
+                }
+            })
+            .collect()
     }
 
     pub fn profile(&self) -> Option<&Profile> {

@@ -299,6 +299,19 @@ impl Conv {
         Bind::Const(Arc::new(bytemuck::cast_slice(&bias).to_vec()))
     }
 
+    /// Bindings 1-5 of both direct kernels: input part `pi`, the packed weights, the
+    /// bias, the residual and the output part `po`.
+    fn bind_io(&self, l: Launch, pi: usize, po: usize, packed: &[f32], bias: &Bind) -> Launch {
+        l.bind(Bind::Input { input: 0, part: pi })
+            .bind(Bind::Const(Arc::new(bytemuck::cast_slice(packed).to_vec())))
+            .bind(bias.clone())
+            .bind(self.residual_bind(po))
+            .bind(Bind::Output {
+                output: 0,
+                part: po,
+            })
+    }
+
     /// The residual input's part `po`, or a dummy binding without a residual.
     fn residual_bind(&self, po: usize) -> Bind {
         if self.residual {
@@ -441,18 +454,9 @@ impl Conv {
                     (last && self.residual) as u32,
                     partial as u32,
                 ]);
+                let launch = Launch::new("conv_tiled.wgsl", entry, &params);
                 out.push(
-                    Launch::new("conv_tiled.wgsl", entry, &params)
-                        .bind(Bind::Input { input: 0, part: pi })
-                        .bind(Bind::Const(Arc::new(
-                            bytemuck::cast_slice(&packed).to_vec(),
-                        )))
-                        .bind(bias.clone())
-                        .bind(self.residual_bind(po))
-                        .bind(Bind::Output {
-                            output: 0,
-                            part: po,
-                        })
+                    self.bind_io(launch, pi, po, &packed, &bias)
                         .bind(Bind::Input { input: 0, part: pi })
                         .bind(scratch.clone())
                         .constant("ALIGNED", aligned as u8 as f64)
@@ -504,18 +508,9 @@ impl Conv {
                 ]);
                 let packed = self.pack_weights(&g, ics.clone(), ocs.clone());
                 let threads = (oc4 / 4) as u64 * (g.o[0] * g.o[1] * g.o[2].div_ceil(4)) as u64;
+                let launch = Launch::new("conv.wgsl", "main", &params);
                 out.push(
-                    Launch::new("conv.wgsl", "main", &params)
-                        .bind(Bind::Input { input: 0, part: pi })
-                        .bind(Bind::Const(Arc::new(
-                            bytemuck::cast_slice(&packed).to_vec(),
-                        )))
-                        .bind(bias.clone())
-                        .bind(self.residual_bind(po))
-                        .bind(Bind::Output {
-                            output: 0,
-                            part: po,
-                        })
+                    self.bind_io(launch, pi, po, &packed, &bias)
                         .threads(threads),
                 );
             }
