@@ -104,6 +104,8 @@ pub struct Expanded {
     pub code: String,
     /// (file, 1-based line) of every line of `code`.
     pub origin: Vec<(String, usize)>,
+    /// The bindings of its `#dtype` lines, in order.
+    pub dtype_bindings: Vec<u32>,
 }
 
 impl Expanded {
@@ -141,15 +143,7 @@ pub fn expand_variant(name: &str, half: &[u32]) -> Result<Expanded, String> {
 
 /// The bindings whose element type a shader leaves to the bound tensor (`#dtype`).
 pub fn dtype_bindings(name: &str) -> Result<Vec<u32>, String> {
-    let exp = expand(name)?;
-    let mut out = Vec::new();
-    for (line, (file, l)) in exp.code.lines().zip(&exp.origin) {
-        if let Some((_, rest)) = line.split_once("// #dtype") {
-            let (_, binding) = parse_dtype(rest).map_err(|e| format!("shaders/{file}:{l}: {e}"))?;
-            out.push(binding);
-        }
-    }
-    Ok(out)
+    Ok(expand(name)?.dtype_bindings)
 }
 
 /// `XT 1` -> ("XT", 1).
@@ -172,6 +166,7 @@ pub fn expand_with(name: &str, lookup: Lookup, half: &[u32]) -> Result<Expanded,
     let mut out = Expanded {
         code: String::new(),
         origin: Vec::new(),
+        dtype_bindings: Vec::new(),
     };
     if !half.is_empty() {
         out.code.push_str("enable f16;\n");
@@ -206,11 +201,9 @@ fn expand_into(
             } else {
                 "f32"
             };
-            // The directive stays as a comment, so that dtype_bindings can find it.
-            out.code.push_str(&format!(
-                "alias {alias} = {ty}; // #dtype {alias} {binding}\n"
-            ));
+            out.code.push_str(&format!("alias {alias} = {ty};\n"));
             out.origin.push((name.to_string(), i + 1));
+            out.dtype_bindings.push(binding);
         } else {
             out.code.push_str(line);
             out.code.push('\n');

@@ -178,14 +178,19 @@ impl Conv {
     /// its weights overflow the tiled kernel's uniform array (input-channel chunks), else
     /// one word.
     pub fn scratch_shape(&self, out_shape: &[usize]) -> Option<Vec<usize>> {
-        let chunked = self.weight.shape[1..].iter().product::<usize>() * TILE_OC > TILE_WEIGHTS;
         (self.out == DType::F16).then(|| {
-            if chunked {
+            if self.overflows_window(self.weight.shape[1]) {
                 vec![TILE_OC, out_shape[1..].iter().product()]
             } else {
                 vec![1]
             }
         })
+    }
+
+    /// Whether one block's weights for `ics` input channels overflow conv_tiled.wgsl's
+    /// uniform array, so that the block runs in input-channel chunks.
+    fn overflows_window(&self, ics: usize) -> bool {
+        ics * self.weight.shape[2..].iter().product::<usize>() * TILE_OC > TILE_WEIGHTS
     }
 
     /// The outputs of a CPU run: `y`, and the (zero) scratch of an f16 output.
@@ -368,14 +373,14 @@ impl Conv {
         // Input channels per launch: all of a part's when a block's weights fit the
         // uniform array, else chunks.
         let chunk_of = |ics: &std::ops::Range<usize>| {
-            if ics.len() * taps * TILE_OC <= TILE_WEIGHTS {
-                ics.len()
-            } else {
+            if self.overflows_window(ics.len()) {
                 TILE_WEIGHTS / (TILE_OC * taps)
+            } else {
+                ics.len()
             }
         };
         let positions: usize = y.shape[1..].iter().product();
-        let chunked = x.parts.len() > 1 || x.shape[0] * taps * TILE_OC > TILE_WEIGHTS;
+        let chunked = n_parts > 1 || self.overflows_window(g.ic);
         if let Some(d) = scratch_desc.filter(|_| chunked) {
             if !d.is_single() || d.numel() < TILE_OC * positions {
                 return op_err(format!(

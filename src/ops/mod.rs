@@ -123,9 +123,10 @@ impl Op {
             | Op::MaxAxis { .. }
             | Op::Upsample3d { .. }
             | Op::Softmax
-            | Op::Lift(_) => i == 0,
+            | Op::Lift(_)
+            | Op::GatherColumns
+            | Op::HeadSplat(_) => i == 0,
             Op::TpvFuse(_) => true,
-            Op::GatherColumns | Op::HeadSplat(_) => i == 0,
             _ => false,
         }
     }
@@ -151,22 +152,14 @@ impl Op {
                 ins.len()
             ));
         }
+        // A float input: f32, or also f16 where the op reads f16 (`reads_f16`).
         let f32_in = |i: usize| -> Result<(), OpError> {
-            if ins[i].1 != DType::F32 {
+            let half = self.reads_f16(i);
+            if !(ins[i].1 == DType::F32 || half && ins[i].1 == DType::F16) {
                 return op_err(format!(
-                    "{} input {i} must be f32, got {:?}",
+                    "{} input {i} must be {}, got {:?}",
                     self.kind(),
-                    ins[i].1
-                ));
-            }
-            Ok(())
-        };
-        // Ops with f16 storage take either float dtype (f16 tensors load as f32).
-        let float_in = |i: usize| -> Result<(), OpError> {
-            if !matches!(ins[i].1, DType::F32 | DType::F16) {
-                return op_err(format!(
-                    "{} input {i} must be f32 or f16, got {:?}",
-                    self.kind(),
+                    if half { "f32 or f16" } else { "f32" },
                     ins[i].1
                 ));
             }
@@ -209,10 +202,10 @@ impl Op {
                 l.shape(shape0).and_then(out)
             }
             Op::Conv(c) => {
-                float_in(0)?;
+                f32_in(0)?;
                 let s = c.out_shape(shape0)?;
                 if c.residual {
-                    float_in(1)?;
+                    f32_in(1)?;
                     if ins[1].0 != s.as_slice() {
                         return op_err(format!(
                             "conv residual has shape {:?}, output is {s:?}",
@@ -227,15 +220,15 @@ impl Op {
                 Ok(std::iter::once((s, c.out)).chain(scratch).collect())
             }
             Op::MaxPool2d(p) => {
-                float_in(0)?;
+                f32_in(0)?;
                 p.out_shape(shape0).and_then(same)
             }
             Op::MaxAxis { axis } => {
-                float_in(0)?;
+                f32_in(0)?;
                 pool::max_axis_shape(shape0, *axis).and_then(same)
             }
             Op::Upsample3d { factor } => {
-                float_in(0)?;
+                f32_in(0)?;
                 upsample::out_shape(shape0, *factor).and_then(same)
             }
             Op::LayerNorm(n) => {
@@ -244,7 +237,7 @@ impl Op {
                 out(shape0.to_vec())
             }
             Op::Softmax => {
-                float_in(0)?;
+                f32_in(0)?;
                 reduce::channel_shape(shape0)?;
                 same(shape0.to_vec())
             }
@@ -254,7 +247,7 @@ impl Op {
                 Ok(vec![(rest, DType::U32)])
             }
             Op::GatherColumns => {
-                float_in(0)?;
+                f32_in(0)?;
                 if ins[1].1 != DType::U32 || ins[1].0.len() != 1 {
                     return op_err("gather indices must be a 1-D u32 tensor");
                 }
@@ -269,14 +262,14 @@ impl Op {
                 n.out_shape(shape0).and_then(out)
             }
             Op::Lift(l) => {
-                float_in(0)?;
+                f32_in(0)?;
                 f32_in(1)?;
                 let s = l.shapes(ins[0].0, ins[1].0)?;
                 Ok(vec![(s[0].clone(), ins[0].1), (s[1].clone(), DType::U32)])
             }
             Op::TpvFuse(t) => {
                 for i in 0..5 {
-                    float_in(i)?;
+                    f32_in(i)?;
                 }
                 let shapes: Vec<&[usize]> = ins.iter().map(|(s, _)| *s).collect();
                 // F_tpv and F_fused are stored like F_voxel; M_sim is f32.
@@ -296,7 +289,7 @@ impl Op {
                 g.shape(shape0, ins[1].0).and_then(out)
             }
             Op::HeadSplat(h) => {
-                float_in(0)?;
+                f32_in(0)?;
                 for i in 1..3 {
                     f32_in(i)?;
                 }
