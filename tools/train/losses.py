@@ -92,6 +92,19 @@ def orth_loss(w: torch.Tensor, lam: float = 1e-6) -> torch.Tensor:
     return lam * (g - eye).abs().sum()
 
 
+def anchor_guidance_loss(m_sim: torch.Tensor, occupied: torch.Tensor, known: torch.Tensor):
+    """Ranks the similarity higher at occupied feature voxels than at empty ones (the
+    anchors are its top K): balanced BCE on the standardised scores, over the voxels
+    whose ground truth is known. Only the ranking matters to the top-K, so the scores
+    are standardised first; a training aid outside SPEC section 4.6 (--anchor-guidance)."""
+    s = m_sim.reshape(-1)[known]
+    t = occupied[known]
+    z = (s - s.mean()) / (s.std() + 1e-6)
+    pos = t.sum().clamp(min=1.0)
+    neg = (1 - t).sum().clamp(min=1.0)
+    return F.binary_cross_entropy_with_logits(2.0 * z, t, pos_weight=neg / pos)
+
+
 def distill_loss(student: torch.Tensor, teacher: torch.Tensor, temperature: float = 1.0):
     """Self-distillation: KL(teacher || student) of the temperature-softened class
     distributions, per voxel summed over classes and averaged, times T^2 (Hinton et al.);

@@ -46,7 +46,7 @@ from sphere_ref.init import init_parameters  # noqa: E402
 from sphere_ref.model import BN, SPHERE  # noqa: E402
 
 COLS = ["step", "epoch", "time_s", "lr", "loss", "ce", "lovasz", "scal_sem", "scal_geo",
-        "orth", "align", "distill", "sc_iou", "miou", "voxels"]
+        "orth", "align", "distill", "guidance", "sc_iou", "miou", "voxels"]
 
 
 class ConfigMismatch(Exception):
@@ -84,6 +84,9 @@ def parse(argv=None):
     ap.add_argument("--ema-decay", type=float, default=0.999)
     ap.add_argument("--distill-weight", type=float, default=1.0)
     ap.add_argument("--distill-temperature", type=float, default=1.0)
+    ap.add_argument("--anchor-guidance", type=float, default=0.0,
+                    help="weight of a loss that ranks M_sim higher at occupied feature voxels "
+                         "(0: off, SPEC 4.6's loss only)")
     ap.add_argument("--backbone-init", default=None,
                     help="torchvision resnet50 state_dict (.pth) for image.*")
     ap.add_argument("--seed", type=int, default=0)
@@ -122,12 +125,24 @@ class TrainForward(nn.Module):
             n = cfg.classes
             v_vox = fw.head_full(self.model, t["f_fused"]).reshape(n, -1).t()
             v_gs = fw.splat_full(cfg, t).reshape(n, -1).t()
-            return (v_vox[loss_idx], v_gs[loss_idx], v_vox[anc], v_gs[anc])
+            return (v_vox[loss_idx], v_gs[loss_idx], v_vox[anc], v_gs[anc], t["m_sim"])
         U, inv = torch.unique(torch.cat([loss_idx, anc]), return_inverse=True)
         pos_s, pos_a = inv[:loss_idx.numel()], inv[loss_idx.numel():]
         v_vox = fw.head_at(self.model, t["f_fused"], U)
         v_gs = fw.splat_at(cfg, t, U)
-        return (v_vox[pos_s], v_gs[pos_s], v_vox[pos_a], v_gs[pos_a])
+        return (v_vox[pos_s], v_gs[pos_s], v_vox[pos_a], v_gs[pos_a], t["m_sim"])
+
+
+def feature_occupancy(gt, cfg):
+    """The ground truth at the feature grid: (occupied [V] float, known [V] bool), a feature
+    voxel occupied when any of its u^3 output voxels holds a class 1..N-1, known unless
+    all of them are ignored (255)."""
+    X, Y, Z = cfg.feature_grid
+    u = cfg.upsample
+    b = gt.reshape(X, u, Y, u, Z, u).permute(0, 2, 4, 1, 3, 5).reshape(X * Y * Z, -1)
+    occupied = ((b > 0) & (b < 255)).any(dim=1)
+    known = (b != 255).any(dim=1)
+    return occupied.float(), known
 
 
 def class_weights(ds, n):
@@ -353,7 +368,7 @@ def main(argv=None):
             lr = lr_at(step, total, args)
             for pg in opt.param_groups:
                 pg["lr"] = lr
-            parts = {k: 0.0 for k in COLS[4:12]}
+            parts = {k: 0.0 for k in COLS[4:13]}
             voxels = 0
             cm = np.zeros((N, N), np.int64)
             for micro in range(accum):
@@ -372,8 +387,8 @@ def main(argv=None):
                        else _null())
                 with ctx:
                     with torch.autocast(run.device.type, dtype=amp_dtype, enabled=amp_dtype is not None):
-                        v_vox, v_gs, a_vox, a_gs = step_module(images, mats, points, idx,
-                                                               full_grid=not args.loss_samples)
+                        v_vox, v_gs, a_vox, a_gs, m_sim = step_module(
+                            images, mats, points, idx, full_grid=not args.loss_samples)
                     logits = (v_vox + v_gs).float()
                     tgt = gt[idx].long()
                     probs = torch.softmax(logits, dim=1)
@@ -385,11 +400,14 @@ def main(argv=None):
                         "orth": L.orth_loss(model.ssh.expand.weight),
                         "align": L.align_loss(a_vox.float(), a_gs.float()),
                     }
+                    if args.anchor_guidance:
+                        terms["guidance"] = args.anchor_guidance * L.anchor_guidance_loss(
+                            m_sim.float(), *feature_occupancy(gt, cfg))
                     if teacher is not None:
                         with torch.no_grad(), torch.autocast(run.device.type, dtype=amp_dtype,
                                                              enabled=amp_dtype is not None):
-                            tv, tg, _, _ = TrainForward(teacher)(images, mats, points, idx,
-                                                                 full_grid=not args.loss_samples)
+                            tv, tg, _, _, _ = TrainForward(teacher)(
+                                images, mats, points, idx, full_grid=not args.loss_samples)
                         terms["distill"] = args.distill_weight * L.distill_loss(
                             logits, (tv + tg).float(), args.distill_temperature)
                     loss = sum(terms.values()) / accum
@@ -419,7 +437,7 @@ def main(argv=None):
             if logf is not None:
                 csv.writer(logf).writerow(
                     [step, epoch, f"{time.time() - t_start:.1f}", f"{lr:.3e}"]
-                    + [f"{parts[k]:.6f}" for k in COLS[4:12]]
+                    + [f"{parts[k]:.6f}" for k in COLS[4:13]]
                     + [f"{m['sc_iou']:.4f}", f"{m['miou']:.4f}", voxels])
                 logf.flush()
             if step % 10 == 0 or step <= 3:
