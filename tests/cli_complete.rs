@@ -10,10 +10,12 @@ use std::process::{Command, Output};
 use std::time::{Duration, Instant};
 
 use sphere::backend::Backend;
-use sphere::complete::to_submission_grid;
+use sphere::complete::{Job, Sequences};
+use sphere::data::grid::to_submission_grid;
 use sphere::data::layout::Sequence;
 use sphere::data::voxels::read_voxel_labels;
 use sphere::data::{VoxelGrid, SEMANTIC_KITTI};
+use sphere::input::DepthChoice;
 use sphere::model::frame::{p2, projections};
 use sphere::model::{Engine, EngineOptions, FrameInput, View, Weights};
 
@@ -479,4 +481,56 @@ fn depth_png_back_projects_to_the_lidar_points() {
             "({x}, {y}, {z}) back-projects {best} m away (tolerance {tol})"
         );
     }
+}
+
+/// The library's `Job` (what the CLI builds) writes the same files as `sphere
+/// complete`, and its `score` equals `--eval`'s scores.json.
+#[test]
+fn the_library_job_equals_the_cli() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("data");
+    make_sequence(&data, 4);
+    let cli_out = tmp.path().join("cli");
+    let o = complete(&data, &cli_out, &["--eval"]);
+    assert!(o.status.success(), "{}", text(&o));
+
+    let lib_out = tmp.path().join("lib");
+    let mut job = Job::new(&data, Sequences::Names(vec!["00".into()]), &lib_out);
+    job.model.weights = Some(weights_path());
+    job.depth = DepthChoice::Velodyne;
+    job.all_frames = true;
+    let backend = Backend::Gpu(common::ctx().clone());
+    let prepared = job.prepare(&backend).unwrap();
+    assert_eq!(prepared.frames.len(), 4);
+    assert_eq!(prepared.depth().label(), "velodyne");
+    let stop = std::sync::atomic::AtomicBool::new(false);
+    let mut seen = 0;
+    let result = prepared.run(&stop, |_| seen += 1);
+    assert_eq!(seen, 4);
+    assert_eq!(result.summary.done.len(), 4, "{:?}", result.summary.failed);
+    assert_eq!(predictions(&lib_out), predictions(&cli_out));
+
+    let report = result
+        .score()
+        .unwrap()
+        .expect("frames 0 and 2 have ground truth");
+    report.write(&lib_out).unwrap();
+    let read = |d: &Path| -> serde_json::Value {
+        serde_json::from_slice(&std::fs::read(d.join("scores.json")).unwrap()).unwrap()
+    };
+    let (a, b) = (read(&cli_out), read(&lib_out));
+    assert_eq!(a["iou_completion"], b["iou_completion"]);
+    assert_eq!(a["iou_mean"], b["iou_mean"]);
+    assert_eq!(b["depth_source"], "velodyne");
+
+    // Checked before any frame runs: a class count the dataset does not have.
+    let mut bad = job.clone();
+    bad.dataset = Some(sphere::data::Dataset::Kitti360);
+    bad.out = tmp.path().join("bad");
+    let err = bad
+        .prepare(&backend)
+        .err()
+        .expect("20 classes against KITTI-360's 19");
+    assert!(err.to_string().contains("predicts 20 classes"), "{err}");
+    assert!(!bad.out.join("sequences").exists());
 }

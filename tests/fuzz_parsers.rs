@@ -386,7 +386,7 @@ fn fuzz_kitti360_files() {
         },
     );
     // The run record beside sphere complete's predictions.
-    let record = sphere::complete::job::RunRecord {
+    let record = sphere::complete::RunRecord {
         depth_source: "stereo".into(),
         lidar_assisted: false,
         dataset: "kitti360".into(),
@@ -394,10 +394,10 @@ fn fuzz_kitti360_files() {
     };
     fuzz(
         "run record",
-        sphere::complete::job::RUN_RECORD,
+        sphere::complete::RUN_RECORD,
         &[serde_json::to_vec_pretty(&record).unwrap()],
         |p| {
-            sphere::complete::job::RunRecord::read(p.parent().unwrap())
+            sphere::complete::RunRecord::read(p.parent().unwrap())
                 .map(|_| ())
                 .map_err(|e| e.to_string())
         },

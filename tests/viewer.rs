@@ -8,9 +8,10 @@ use glam::{Quat, Vec3};
 use sphere::data::image::{read_rgb, RgbImage};
 use sphere::data::{VoxelGrid, SEMANTIC_KITTI};
 use sphere::viewer::camera::OrbitCamera;
-use sphere::viewer::render::{Layers, Renderer, Shading, BACKGROUND};
+use sphere::viewer::primitives::{Ellipsoid, Layers};
+use sphere::viewer::render::{Renderer, Shading, BACKGROUND};
 use sphere::viewer::scene::{
-    ellipsoid_instances, voxel_instances, Ellipsoid, Mode, VoxelStyle, CORRECT, FALSE_NEGATIVE,
+    ellipsoid_instances, voxel_instances, Mode, VoxelStyle, CORRECT, FALSE_NEGATIVE,
     FALSE_POSITIVE, WRONG_CLASS,
 };
 

@@ -1,27 +1,18 @@
 //! `sphere complete`: scene completion over whole sequences, written in the official
 //! submission layout.
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
 
 use anyhow::Context;
 use clap::Args;
-use indicatif::{ProgressBar, ProgressStyle};
 
-use sphere::complete::job::{parse_shard, remove_stale_temp_files, shard, JobFrame, RunRecord};
-use sphere::complete::{run, Exports, RunOptions, Summary};
-use sphere::data::{Dataset, VoxelGrid};
-use sphere::eval::{evaluate_frames, frame_files, FrameFiles, Report};
-use sphere::input::{
-    list_frames, open_sequences, split_sequences, DatasetRoot, DepthChoice, DepthSource,
-    FrameLoader, SequenceFiles, Split, StereoSetup,
-};
-use sphere::model::stages::STAGES;
-use sphere::model::{Config, Engine, EngineOptions, Weights};
+use sphere::complete::{parse_shard, Job, ModelChoice, Sequences};
+use sphere::data::Dataset;
+use sphere::input::{DepthChoice, Split};
+use sphere::stereo::SgmConfig;
 
 use super::common::BackendArgs;
+use super::run_job::run_and_report;
 use super::stereo::SgmArgs;
-use sphere::stereo::SgmConfig;
 
 #[derive(Args, Debug)]
 pub struct CompleteArgs {
@@ -100,66 +91,39 @@ pub struct CompleteArgs {
     pub backend: BackendArgs,
 }
 
-/// The config of a run: `--config` (which must agree with the weights' own, apart
-/// from the run-time fields), else the weights'; then `--frames` / `--anchors`.
-pub fn load_config(
-    config: Option<&str>,
-    weights: &Weights,
-    frames: Option<&Vec<i64>>,
-    anchors: Option<usize>,
-) -> anyhow::Result<Config> {
-    let mut cfg = match config {
-        Some(c) => {
-            let cfg = if c.ends_with(".json") {
-                Config::read(Path::new(c))?
-            } else {
-                Config::named(c)?
-            };
-            if let Some(own) = &weights.config {
-                let differ = cfg.differing_fields(own);
-                anyhow::ensure!(
-                    differ.is_empty(),
-                    "--config {c} disagrees with the config the weights carry (\"{}\") in: {}. \
-                     Leave out --config to run the weights' own (--frames and --anchors may \
-                     still change those fields)",
-                    own.name,
-                    differ
-                        .iter()
-                        .map(|f| format!(
-                            "{f} ({} here, {} in the weights)",
-                            cfg.to_value()[f.as_str()],
-                            own.to_value()[f.as_str()]
-                        ))
-                        .collect::<Vec<_>>()
-                        .join(", ")
-                );
+impl CompleteArgs {
+    /// The library job these arguments ask for, on dataset root `data` into `out`.
+    pub fn job(&self, data: &Path, out: &Path) -> anyhow::Result<Job> {
+        let sequences = match self.split {
+            Some(s) => Sequences::Split(s),
+            None => Sequences::Names(self.sequences.clone()),
+        };
+        let mut job = Job::new(data, sequences, out);
+        job.model = ModelChoice {
+            weights: self.weights.clone(),
+            config: self.config.clone(),
+            frames: self.frames.clone(),
+            anchors: self.anchors,
+        };
+        job.depth = self.depth.clone().unwrap_or_default();
+        job.sgm = self.sgm.config(SgmConfig::for_points());
+        for e in &self.export {
+            match e.as_str() {
+                "npy" => job.exports.npy = true,
+                "ply" => job.exports.ply = true,
+                other => anyhow::bail!("--export {other:?}: expected npy and/or ply"),
             }
-            cfg
         }
-        None => weights
-            .config
-            .clone()
-            .context("the weights carry no sphere.config metadata; pass --config")?,
-    };
-    if let Some(frames) = frames {
-        cfg.frames = frames.clone();
-    }
-    if let Some(k) = anchors {
-        cfg.anchors = k;
-    }
-    Ok(Config::parse(&cfg.to_json(), "--frames/--anchors")?)
-}
-
-/// The weights of `--weights`, or the embedded default model.
-pub fn load_weights(path: Option<&PathBuf>) -> anyhow::Result<Weights> {
-    match path {
-        Some(p) => Ok(Weights::read(p)?),
-        None => {
-            let bytes = sphere::assets::DEFAULT_MODEL.context(
-                "this build has no embedded model (assets/model/small.safetensors); pass --weights",
-            )?;
-            Ok(Weights::from_bytes(bytes, "embedded model")?)
+        if let Some(s) = &self.shard {
+            job.shard = Some(parse_shard(s)?);
         }
+        job.resume = self.resume;
+        job.all_frames = self.all_frames;
+        job.overlap = !self.no_overlap;
+        job.with_gaussians = !self.no_gaussians;
+        job.precision = self.precision;
+        job.dataset = self.dataset;
+        Ok(job)
     }
 }
 
@@ -181,226 +145,5 @@ pub fn run_cli(args: &CompleteArgs) -> anyhow::Result<()> {
         "--sequences or --split is required with --data"
     );
     let out = args.out.as_ref().context("--out is required with --data")?;
-    run_job_and_finish(args, data, out)
-}
-
-/// What a finished job hands to [`finish`].
-struct JobResult {
-    data: DatasetRoot,
-    sequences: Vec<SequenceFiles>,
-    frames: Vec<JobFrame>,
-    depth_label: String,
-    summary: Summary,
-}
-
-/// Completes the sequences of `args` in `data` into `out`, then reports (and scores
-/// with --eval).
-pub fn run_job_and_finish(args: &CompleteArgs, data: &Path, out: &Path) -> anyhow::Result<()> {
-    let result = complete_job(args, data, out)?;
-    finish(args, out, result)
-}
-
-/// The sequence names of `--sequences` or `--split`.
-pub fn sequence_names(
-    sequences: &[String],
-    split: Option<Split>,
-    data: &DatasetRoot,
-) -> Vec<String> {
-    match split {
-        Some(s) => split_sequences(data.dataset, s),
-        None => sequences.to_vec(),
-    }
-}
-
-/// Checks that the model predicts the dataset's classes.
-pub fn check_classes(cfg: &Config, data: &DatasetRoot) -> anyhow::Result<()> {
-    let map = data.dataset.label_map();
-    anyhow::ensure!(
-        cfg.classes == map.num_classes(),
-        "the model (config {}) predicts {} classes, but {} has {}: use a model trained for it \
-         (config full-kitti360 for SSCBench-KITTI-360), or pass --dataset",
-        cfg.name,
-        cfg.classes,
-        map.dataset,
-        map.num_classes()
-    );
-    Ok(())
-}
-
-/// Runs the job.
-fn complete_job(args: &CompleteArgs, data: &Path, out: &Path) -> anyhow::Result<JobResult> {
-    let weights = load_weights(args.weights.as_ref())?;
-    let cfg = load_config(
-        args.config.as_deref(),
-        &weights,
-        args.frames.as_ref(),
-        args.anchors,
-    )?;
-    let mut exports = Exports::default();
-    for e in &args.export {
-        match e.as_str() {
-            "npy" => exports.npy = true,
-            "ply" => exports.ply = true,
-            other => anyhow::bail!("--export {other:?}: expected npy and/or ply"),
-        }
-    }
-    let data = DatasetRoot::open(data, args.dataset)?;
-    check_classes(&cfg, &data)?;
-    let sequences = open_sequences(&data, &sequence_names(&args.sequences, args.split, &data))?;
-    let mut frames = list_frames(&sequences, args.all_frames)?;
-    if let Some(s) = &args.shard {
-        let (i, n) = parse_shard(s).map_err(anyhow::Error::msg)?;
-        frames = shard(frames, i, n);
-    }
-    let backend = args.backend.open()?;
-    let depth = DepthSource::resolve(
-        &args.depth.clone().unwrap_or_default(),
-        &data,
-        &sequences,
-        || {
-            Ok(StereoSetup {
-                backend: backend.clone(),
-                config: args.sgm.config(SgmConfig::for_points()),
-            })
-        },
-    )?;
-    depth.check_frames(&sequences, &frames)?;
-    if let DepthSource::Stereo(s) = &depth {
-        eprintln!("stereo depth: {}", super::stereo::describe(&s.config));
-    }
-    let depth_label = depth.label();
-
-    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    RunRecord {
-        depth_source: depth_label.clone(),
-        lidar_assisted: depth.lidar_assisted(),
-        dataset: data.dataset.as_str().to_string(),
-        config: cfg.to_value(),
-    }
-    .write_or_check(out)?;
-    let names: Vec<String> = sequences.iter().map(|s| s.name.clone()).collect();
-    if args.resume {
-        let n = remove_stale_temp_files(out, &names);
-        if n > 0 {
-            eprintln!("removed {n} temporary files left by an interrupted run");
-        }
-    }
-
-    eprintln!(
-        "config {} on {}, {} frames of {}, depth source {}",
-        cfg.name,
-        backend.name(),
-        frames.len(),
-        names.join(","),
-        sphere::input::depth::describe_label(&depth_label)
-    );
-    let options = EngineOptions {
-        with_gaussians: !args.no_gaussians,
-        precision: args.precision,
-        ..Default::default()
-    };
-    let mut engine = Engine::new(&backend, &cfg, &weights, options)?;
-    let loader = FrameLoader::new(&data, &cfg, depth);
-
-    let stop = Arc::new(AtomicBool::new(false));
-    {
-        let stop = stop.clone();
-        // A second Ctrl-C (or a failure to install the handler) falls back to the default.
-        let _ = ctrlc::set_handler(move || {
-            if stop.swap(true, Ordering::SeqCst) {
-                std::process::exit(130);
-            }
-            eprintln!("\ninterrupted: finishing the current frame, then stopping");
-        });
-    }
-    let bar = ProgressBar::new(frames.len() as u64);
-    if let Ok(style) = ProgressStyle::with_template(
-        "{prefix} [{bar:40}] {pos}/{len} frames, {per_sec}, {eta} left",
-    ) {
-        bar.set_style(style.progress_chars("=> "));
-    }
-    bar.set_prefix("completing");
-    let opts = RunOptions {
-        out: out.to_path_buf(),
-        map: data.dataset.label_map(),
-        exports,
-        resume: args.resume,
-        overlap: !args.no_overlap,
-        stop: &stop,
-    };
-    let summary = run(&mut engine, loader, &frames, &opts, |_| bar.inc(1));
-    bar.finish_and_clear();
-    Ok(JobResult {
-        data,
-        sequences,
-        frames,
-        depth_label,
-        summary,
-    })
-}
-
-/// Prints the summary, scores with `--eval`, and turns failures into the exit status.
-fn finish(args: &CompleteArgs, out: &Path, job: JobResult) -> anyhow::Result<()> {
-    let summary = &job.summary;
-    let done = summary.done.len();
-    println!(
-        "{done} frames completed, {} skipped (already done), {} failed in {:.1} s ({:.2} frames/s)",
-        summary.skipped,
-        summary.failed.len(),
-        summary.seconds,
-        done as f64 / summary.seconds.max(1e-9)
-    );
-    println!(
-        "depth source: {}",
-        sphere::input::depth::describe_label(&job.depth_label)
-    );
-    let device: f64 = summary.stage_seconds.iter().sum();
-    if device > 0.0 {
-        println!("device time per stage (all frames):");
-        for (name, s) in STAGES.iter().zip(&summary.stage_seconds) {
-            println!("  {name:<34} {:>9.2} s {:>6.1}%", s, 100.0 * s / device);
-        }
-    }
-    if args.eval && !summary.interrupted {
-        let grid = VoxelGrid::SEMANTIC_KITTI;
-        let map = job.data.dataset.label_map();
-        // Every frame of this run (done now or earlier) that has voxel ground truth.
-        let scored: Vec<FrameFiles> = job
-            .frames
-            .iter()
-            .filter_map(|f| {
-                let seq = job.sequences.iter().find(|s| s.name == f.sequence)?;
-                let files = frame_files(seq, out, f.frame);
-                (files.gt_label.exists() && files.prediction.exists()).then_some(files)
-            })
-            .collect();
-        if scored.is_empty() {
-            println!("--eval: no frames with voxel ground truth and a prediction");
-        } else {
-            let cm = evaluate_frames(&scored, map, &grid, |_| {})?;
-            let names: Vec<String> = job.sequences.iter().map(|s| s.name.clone()).collect();
-            let report =
-                Report::new(map, &names, scored.len(), &cm).with_depth_source(&job.depth_label);
-            print!("{}", report.to_text());
-            report.write(out)?;
-        }
-    }
-    if let Some(reason) = &summary.fatal {
-        anyhow::bail!("stopped after {done} frames: {reason}");
-    }
-    if summary.interrupted {
-        anyhow::bail!("interrupted after {done} frames; rerun with --resume to finish");
-    }
-    if !summary.failed.is_empty() {
-        eprintln!("failed frames:");
-        for (f, e) in &summary.failed {
-            eprintln!("  {}/{:06}: {e}", f.sequence, f.frame);
-        }
-        anyhow::bail!(
-            "{} of {} frames failed",
-            summary.failed.len(),
-            job.frames.len()
-        );
-    }
-    Ok(())
+    run_and_report(&args.job(data, out)?, &args.backend, args.eval)
 }

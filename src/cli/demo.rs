@@ -6,7 +6,7 @@ use anyhow::Context;
 use clap::Args;
 
 use sphere::assets::{write_demo_dataset, DEMO_SEQUENCE};
-use sphere::complete::job::RUN_RECORD;
+use sphere::complete::{Job, Sequences, RUN_RECORD};
 use sphere::data::image::write_rgb_png;
 use sphere::data::layout::Sequence;
 use sphere::data::voxels::{read_completion_target, read_voxel_labels};
@@ -16,8 +16,7 @@ use sphere::viewer::bev::{birds_eye, side_by_side};
 use sphere::input::DepthChoice;
 
 use super::common::BackendArgs;
-use super::complete::{run_job_and_finish, CompleteArgs};
-use super::stereo::SgmArgs;
+use super::run_job::run_and_report;
 
 #[derive(Args, Debug, Clone)]
 pub struct DemoArgs {
@@ -49,29 +48,17 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
         std::fs::remove_file(&record).with_context(|| format!("removing {}", record.display()))?;
     }
     println!("demo sequence written to {}", input.display());
-    let job = CompleteArgs {
-        data: Some(input.clone()),
-        sequences: vec![DEMO_SEQUENCE.to_string()],
-        split: None,
-        out: Some(args.out.clone()),
-        config: None,
-        weights: args.weights.clone(),
-        frames: None,
-        depth: args.depth.clone(),
-        sgm: SgmArgs::default(),
-        export: Vec::new(),
-        eval: true,
-        shard: None,
-        resume: false,
-        all_frames: true,
-        no_overlap: false,
-        anchors: None,
-        no_gaussians: false,
-        precision: args.precision,
-        dataset: Some(Dataset::SemanticKitti),
-        backend: args.backend.clone(),
-    };
-    run_job_and_finish(&job, &input, &args.out)?;
+    let mut job = Job::new(
+        &input,
+        Sequences::Names(vec![DEMO_SEQUENCE.to_string()]),
+        &args.out,
+    );
+    job.model.weights = args.weights.clone();
+    job.depth = args.depth.clone().unwrap_or_default();
+    job.all_frames = true;
+    job.precision = args.precision;
+    job.dataset = Some(Dataset::SemanticKitti);
+    run_and_report(&job, &args.backend, true)?;
 
     // Picture of frame 0: prediction | ground truth, seen from above.
     let grid = VoxelGrid::SEMANTIC_KITTI;

@@ -6,7 +6,7 @@ use anyhow::Context;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 
-use sphere::complete::job::RunRecord;
+use sphere::complete::RunRecord;
 use sphere::data::{Dataset, VoxelGrid};
 use sphere::eval::{evaluate_frames, list_frames, Report};
 use sphere::input::{split_sequences, DatasetRoot, Split};

@@ -7,5 +7,6 @@ pub mod eval;
 pub mod export;
 pub mod info;
 pub mod render;
+pub mod run_job;
 pub mod stereo;
 pub mod view;

@@ -14,14 +14,14 @@ use sphere::input::{DatasetRoot, DepthChoice, DepthSource, FrameLoader, StereoSe
 use sphere::model::{Engine, EngineOptions};
 use sphere::stereo::SgmConfig;
 use sphere::viewer::bev::{birds_eye, height_slice, side_by_side};
-use sphere::viewer::camera::OrbitCamera;
 use sphere::viewer::frame::{FrameSource, PredictionSource};
+use sphere::viewer::picture::{camera_for, frame_layers};
 use sphere::viewer::project::overlay_prediction;
 use sphere::viewer::render::{Renderer, Shading};
-use sphere::viewer::scene::{frame_layers, Mode, Overlays, VoxelStyle};
+use sphere::viewer::scene::{Mode, Overlays, VoxelStyle};
 
 use super::common::BackendArgs;
-use super::complete::{check_classes, load_weights};
+use sphere::complete::{check_classes, load_weights};
 
 /// Which picture.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default, ValueEnum)]
@@ -108,7 +108,7 @@ impl FrameArgs {
         files.require_images()?;
         let source = self.source();
         let model = if matches!(source, PredictionSource::Model) {
-            let weights = load_weights(self.weights.as_ref())?;
+            let weights = load_weights(self.weights.as_deref())?;
             let cfg = weights
                 .config
                 .clone()
@@ -210,29 +210,12 @@ pub fn style_for(
     Ok(style)
 }
 
-/// The camera of the 3D view for a grid and the options.
-pub fn camera_for(grid: &sphere::data::VoxelGrid, mode: Mode, top: bool) -> OrbitCamera {
-    let ext = grid.dims[0] as f32 * grid.voxel_size;
-    let mut centre = glam::Vec3::from_array(grid.origin)
-        + glam::Vec3::new(ext / 2.0, grid.dims[1] as f32 * grid.voxel_size / 2.0, 1.0);
-    let mut extent = ext;
-    if mode == Mode::SideBySide {
-        centre.y -= grid.dims[1] as f32 * grid.voxel_size * 0.54;
-        extent *= 1.6;
-    }
-    if top {
-        OrbitCamera::top_down(centre, extent * 1.05)
-    } else {
-        OrbitCamera::default_for(centre, extent)
-    }
-}
-
 pub fn run(args: &RenderArgs) -> anyhow::Result<()> {
     let backend = args.frame.backend.open()?;
     let (mut src, _tmp) = args.frame.open(&backend)?;
     let seq = src.files.name.clone();
     let map = src.map;
-    let f = src.load(args.frame.frame).map_err(anyhow::Error::msg)?;
+    let f = src.load(args.frame.frame)?;
     let style = style_for(args.mode, &args.hide, args.fov, map)?;
     let labels_for = |mode: Mode| match mode {
         Mode::GroundTruth => f.gt.as_ref(),

@@ -3,22 +3,31 @@
 //! atomically in the official submission layout; a bad frame is reported and skipped.
 
 pub mod job;
+pub mod record;
 
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
 use std::time::Instant;
 
+use thiserror::Error;
+
 use crate::data::export::{write_npy, write_ply, PlyGeometry};
+use crate::data::grid::{to_submission_grid, GridMismatch};
 use crate::data::labelmap::LabelMap;
 use crate::data::voxels::write_prediction;
+use crate::data::DataError;
 use crate::data::VoxelGrid;
-use crate::gpu::GpuError;
-use crate::graph::GraphError;
 use crate::input::FrameLoader;
 use crate::model::stages::{stage_index, STAGES};
-use crate::model::{Engine, EngineError};
-use job::{outputs, JobFrame};
+use crate::model::{Engine, EngineError, FrameInput};
+use record::{outputs, JobFrame};
+
+pub use job::{
+    check_classes, load_weights, resolve_config, Job, JobError, JobResult, ModelChoice,
+    PreparedJob, Sequences,
+};
+pub use record::{parse_shard, RunRecord, ShardError, RUN_RECORD};
 
 /// What to write besides the submission `.label`.
 #[derive(Clone, Copy, Debug, Default)]
@@ -41,32 +50,15 @@ pub struct Summary {
     pub stage_seconds: Vec<f64>,
 }
 
-/// Nearest-neighbour upsampling of a class grid to the submission grid (a `tiny`
-/// model predicts 64 x 64 x 8; the official files are 256 x 256 x 32).
-pub fn to_submission_grid(
-    labels: &[u8],
-    from: [usize; 3],
-    to: [usize; 3],
-) -> Result<Vec<u8>, String> {
-    if from == to {
-        return Ok(labels.to_vec());
-    }
-    if (0..3).any(|k| from[k] == 0 || !to[k].is_multiple_of(from[k])) {
-        return Err(format!(
-            "output grid {from:?} does not divide the submission grid {to:?}"
-        ));
-    }
-    let f = [to[0] / from[0], to[1] / from[1], to[2] / from[2]];
-    let mut out = vec![0u8; to.iter().product()];
-    for a in 0..to[0] {
-        for b in 0..to[1] {
-            for c in 0..to[2] {
-                out[(a * to[1] + b) * to[2] + c] =
-                    labels[((a / f[0]) * from[1] + b / f[1]) * from[2] + c / f[2]];
-            }
-        }
-    }
-    Ok(out)
+/// Why one frame of a run failed.
+#[derive(Debug, Error)]
+pub enum FrameError {
+    #[error(transparent)]
+    Data(#[from] DataError),
+    #[error(transparent)]
+    Engine(#[from] EngineError),
+    #[error(transparent)]
+    Grid(#[from] GridMismatch),
 }
 
 /// Everything a run needs besides the engine and the frames.
@@ -87,7 +79,7 @@ fn write_frame(
     engine: &Engine,
     f: &JobFrame,
     labels: &[u8],
-) -> Result<(), String> {
+) -> Result<(), FrameError> {
     let grid = VoxelGrid::SEMANTIC_KITTI;
     let classes = to_submission_grid(labels, engine.config.output_grid, grid.dims)?;
     let o = outputs(&opts.out, f);
@@ -97,19 +89,18 @@ fn write_frame(
                 || (p == &o.npy && opts.exports.npy)
                 || (p == &o.ply && opts.exports.ply);
             if wanted {
-                std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+                std::fs::create_dir_all(dir).map_err(|e| DataError::io(dir, e))?;
             }
         }
     }
     if opts.exports.npy {
-        write_npy(&o.npy, &grid, &classes).map_err(|e| e.to_string())?;
+        write_npy(&o.npy, &grid, &classes)?;
     }
     if opts.exports.ply {
-        write_ply(&o.ply, &grid, opts.map, &classes, PlyGeometry::Points)
-            .map_err(|e| e.to_string())?;
+        write_ply(&o.ply, &grid, opts.map, &classes, PlyGeometry::Points)?;
     }
     // The submission file last: with --resume its presence means the frame is done.
-    write_prediction(&o.prediction, &grid, opts.map, &classes).map_err(|e| e.to_string())
+    Ok(write_prediction(&o.prediction, &grid, opts.map, &classes)?)
 }
 
 /// Runs `engine` over `frames`, calling `progress(done_or_skipped)` after each frame.
@@ -138,28 +129,26 @@ pub fn run(
         .cloned()
         .collect();
 
-    let mut handle =
-        |summary: &mut Summary, f: JobFrame, input: Result<crate::model::FrameInput, String>| {
-            let result = input.and_then(|input| {
-                let pred = engine.run(&input).map_err(|e| {
-                    if let EngineError::Graph(GraphError::Gpu(GpuError::DeviceLost(_))) = &e {
-                        summary.fatal = Some(e.to_string());
-                    }
-                    e.to_string()
-                })?;
-                write_frame(opts, engine, &f, &pred.labels)
-            });
-            if let Some(p) = engine.profile() {
-                for n in &p.nodes {
-                    summary.stage_seconds[stage_index(&n.name)] += n.seconds;
+    let mut handle = |summary: &mut Summary, f: JobFrame, input: Result<FrameInput, DataError>| {
+        let result = input.map_err(FrameError::from).and_then(|input| {
+            let pred = engine.run(&input).inspect_err(|e| {
+                if e.is_device_lost() {
+                    summary.fatal = Some(e.to_string());
                 }
+            })?;
+            write_frame(opts, engine, &f, &pred.labels)
+        });
+        if let Some(p) = engine.profile() {
+            for n in &p.nodes {
+                summary.stage_seconds[stage_index(&n.name)] += n.seconds;
             }
-            match result {
-                Ok(()) => summary.done.push(f.clone()),
-                Err(e) => summary.failed.push((f.clone(), e)),
-            }
-            progress(&f);
-        };
+        }
+        match result {
+            Ok(()) => summary.done.push(f.clone()),
+            Err(e) => summary.failed.push((f.clone(), e.to_string())),
+        }
+        progress(&f);
+    };
 
     if opts.overlap {
         std::thread::scope(|scope| {
@@ -171,7 +160,7 @@ pub fn run(
                     if stop.load(Ordering::Relaxed) {
                         break;
                     }
-                    let input = loader.load(&f).map_err(|e| e.to_string());
+                    let input = loader.load(&f);
                     if tx.send((f, input)).is_err() {
                         break;
                     }
@@ -191,7 +180,7 @@ pub fn run(
                 summary.interrupted = true;
                 break;
             }
-            let input = loader.load(&f).map_err(|e| e.to_string());
+            let input = loader.load(&f);
             handle(&mut summary, f, input);
         }
     }

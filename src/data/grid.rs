@@ -81,3 +81,37 @@ impl VoxelGrid {
         Some(self.index(c[0], c[1], c[2]))
     }
 }
+
+/// A model output grid that does not divide the submission grid.
+#[derive(Debug, thiserror::Error, Clone, PartialEq)]
+#[error("output grid {from:?} does not divide the submission grid {to:?}")]
+pub struct GridMismatch {
+    pub from: [usize; 3],
+    pub to: [usize; 3],
+}
+
+/// Nearest-neighbour upsampling of a class grid to the submission grid (a `tiny`
+/// model predicts 64 x 64 x 8; the official files are 256 x 256 x 32).
+pub fn to_submission_grid(
+    labels: &[u8],
+    from: [usize; 3],
+    to: [usize; 3],
+) -> Result<Vec<u8>, GridMismatch> {
+    if from == to {
+        return Ok(labels.to_vec());
+    }
+    if (0..3).any(|k| from[k] == 0 || !to[k].is_multiple_of(from[k])) {
+        return Err(GridMismatch { from, to });
+    }
+    let f = [to[0] / from[0], to[1] / from[1], to[2] / from[2]];
+    let mut out = vec![0u8; to.iter().product()];
+    for a in 0..to[0] {
+        for b in 0..to[1] {
+            for c in 0..to[2] {
+                out[(a * to[1] + b) * to[2] + c] =
+                    labels[((a / f[0]) * from[1] + b / f[1]) * from[2] + c / f[2]];
+            }
+        }
+    }
+    Ok(out)
+}

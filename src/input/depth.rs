@@ -29,12 +29,17 @@ pub enum DepthChoice {
     Folder(PathBuf),
 }
 
-impl FromStr for DepthChoice {
-    type Err = String;
+/// An empty `--depth` value.
+#[derive(Debug, thiserror::Error, Clone, PartialEq)]
+#[error("--depth needs a value: stereo, velodyne, none or a folder")]
+pub struct EmptyDepthChoice;
 
-    fn from_str(s: &str) -> Result<Self, String> {
+impl FromStr for DepthChoice {
+    type Err = EmptyDepthChoice;
+
+    fn from_str(s: &str) -> Result<Self, EmptyDepthChoice> {
         Ok(match s {
-            "" => return Err("--depth needs a value: stereo, velodyne, none or a folder".into()),
+            "" => return Err(EmptyDepthChoice),
             "stereo" => DepthChoice::Stereo,
             "velodyne" | "lidar" => DepthChoice::Velodyne,
             "none" => DepthChoice::None,

@@ -59,8 +59,8 @@ pub fn split_sequences(dataset: Dataset, split: Split) -> Vec<String> {
     }
 }
 
-/// Rejects sequence names that could leave a directory (`..`, `/`, ...).
-pub fn check_sequence_name(name: &str) -> Result<(), String> {
+/// Rejects sequence names that could leave the directory `root` (`..`, `/`, ...).
+pub fn check_sequence_name(name: &str, root: &Path) -> Result<(), DataError> {
     let ok = !name.is_empty()
         && name != "."
         && name != ".."
@@ -71,8 +71,9 @@ pub fn check_sequence_name(name: &str) -> Result<(), String> {
     if ok {
         Ok(())
     } else {
-        Err(format!(
-            "sequence name {name:?} is not a plain directory name"
+        Err(DataError::format(
+            root,
+            format!("sequence name {name:?} is not a plain directory name"),
         ))
     }
 }
@@ -218,7 +219,7 @@ impl DatasetRoot {
     /// its canonical form (`8` -> `08`; `06`, `6` -> `2013_05_28_drive_0006_sync`).
     /// Unknown names are an error that lists the sequences present.
     pub fn canonical_name(&self, name: &str) -> Result<String, DataError> {
-        check_sequence_name(name).map_err(|m| DataError::format(&self.root, m))?;
+        check_sequence_name(name, &self.root)?;
         let dir = self.sequences_dir();
         if dir.join(name).is_dir() {
             return Ok(name.to_string());

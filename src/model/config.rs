@@ -114,24 +114,28 @@ impl Config {
             path: origin.to_string(),
             message: e.to_string(),
         })?;
-        cfg.validate().map_err(|message| ConfigError::Invalid {
-            path: origin.to_string(),
-            message,
-        })?;
+        cfg.validate(origin)?;
         Ok(cfg)
     }
 
-    fn validate(&self) -> Result<(), String> {
+    /// Checks the fields against each other; errors name `origin`.
+    fn validate(&self, origin: &str) -> Result<(), ConfigError> {
+        let bad = |message: String| {
+            Err(ConfigError::Invalid {
+                path: origin.to_string(),
+                message,
+            })
+        };
         let [x, y, z] = self.feature_grid;
         let u = self.upsample;
         if x == 0 || y == 0 || z == 0 || x % 4 != 0 || y % 4 != 0 || z % 4 != 0 {
-            return Err(format!(
+            return bad(format!(
                 "feature_grid {:?} must be positive multiples of 4",
                 self.feature_grid
             ));
         }
         if u == 0 || self.output_grid != [x * u, y * u, z * u] {
-            return Err(format!(
+            return bad(format!(
                 "output_grid {:?} must be feature_grid {:?} x upsample {u}",
                 self.output_grid, self.feature_grid
             ));
@@ -142,46 +146,46 @@ impl Config {
             SCENE_SIZE[2] / z as f32,
         ];
         if (vs[0] - vs[1]).abs() > 1e-5 || (vs[0] - vs[2]).abs() > 1e-5 {
-            return Err(format!("feature voxels must be cubes, got {vs:?} m"));
+            return bad(format!("feature voxels must be cubes, got {vs:?} m"));
         }
         if self.image_height < 32
             || self.image_width < 32
             || self.image_height > 8192
             || self.image_width > 8192
         {
-            return Err(format!(
+            return bad(format!(
                 "image {}x{} must be between 32 and 8192 pixels a side",
                 self.image_height, self.image_width
             ));
         }
         if self.backbone_blocks.contains(&0) || self.backbone_width == 0 || self.channels == 0 {
-            return Err("backbone_blocks, backbone_width and channels must be positive".into());
+            return bad("backbone_blocks, backbone_width and channels must be positive".into());
         }
         if self.sh_degree > 3 {
-            return Err(format!("sh_degree {} must be 0..=3", self.sh_degree));
+            return bad(format!("sh_degree {} must be 0..=3", self.sh_degree));
         }
         if !(2..=32).contains(&self.classes) {
-            return Err(format!("classes {} must be 2..=32", self.classes));
+            return bad(format!("classes {} must be 2..=32", self.classes));
         }
         if self.channels > 256 {
-            return Err(format!("channels {} must be at most 256", self.channels));
+            return bad(format!("channels {} must be at most 256", self.channels));
         }
         let voxels = x * y * z;
         if self.anchors == 0 || self.anchors > voxels {
-            return Err(format!("anchors {} must be 1..={voxels}", self.anchors));
+            return bad(format!("anchors {} must be 1..={voxels}", self.anchors));
         }
         if self.frames.first() != Some(&0) || self.frames.iter().skip(1).any(|&f| f >= 0) {
-            return Err(format!(
+            return bad(format!(
                 "frames {:?} must start with 0 followed by past offsets",
                 self.frames
             ));
         }
         if !(self.scale_max > 0.0 && self.scale_max.is_finite()) {
-            return Err(format!("scale_max {} must be positive", self.scale_max));
+            return bad(format!("scale_max {} must be positive", self.scale_max));
         }
         let biggest = (self.channels.max(self.classes) * voxels) as u64 * 4;
         if biggest > MAX_TENSOR_BYTES {
-            return Err(format!(
+            return bad(format!(
                 "a feature volume would take {biggest} bytes (limit {MAX_TENSOR_BYTES})"
             ));
         }

@@ -30,6 +30,17 @@ pub enum EngineError {
     Input(String),
 }
 
+impl EngineError {
+    /// Whether the device was lost: nothing more can run on this engine (a run over
+    /// many frames stops instead of failing each of them).
+    pub fn is_device_lost(&self) -> bool {
+        matches!(
+            self,
+            EngineError::Graph(GraphError::Gpu(crate::gpu::GpuError::DeviceLost(_)))
+        )
+    }
+}
+
 /// Choices made when the engine is built.
 #[derive(Clone, Copy, Debug)]
 pub struct EngineOptions {
@@ -167,6 +178,49 @@ fn to_u8(t: &HostTensor) -> Vec<u8> {
     }
 }
 
+/// The scene graph's outputs by name: the fixed ones the prediction is made of, and
+/// (with `keep_stages`) every output under its SPEC name.
+struct SceneOutputs {
+    labels: HostTensor,
+    fov_mask: HostTensor,
+    p_anc: HostTensor,
+    gaussians: HostTensor,
+    f_exp: HostTensor,
+    m_sim: HostTensor,
+    all: Vec<(String, HostTensor)>,
+}
+
+impl SceneOutputs {
+    /// The fixed outputs, first in the graph's output list in this order.
+    const NAMES: [&'static str; 6] = ["labels", "fov_mask", "P_anc", "gaussians", "F_exp", "M_sim"];
+
+    /// Names the executor's outputs (`names` in graph output order); `keep_all` keeps
+    /// every output in `all` as well (the fixed ones are then copied).
+    fn take(names: &[String], outs: Vec<HostTensor>, keep_all: bool) -> Self {
+        let mut all: Vec<(String, HostTensor)> = names.iter().cloned().zip(outs).collect();
+        let mut get = |name: &str| {
+            let i = all
+                .iter()
+                .position(|(n, _)| n == name)
+                .unwrap_or_else(|| panic!("the scene graph has no output {name}"));
+            if keep_all {
+                all[i].1.clone()
+            } else {
+                all.swap_remove(i).1
+            }
+        };
+        Self {
+            labels: get("labels"),
+            fov_mask: get("fov_mask"),
+            p_anc: get("P_anc"),
+            gaussians: get("gaussians"),
+            f_exp: get("F_exp"),
+            m_sim: get("M_sim"),
+            all,
+        }
+    }
+}
+
 impl Engine {
     /// Checks the weights against `config`, builds both graphs on `backend`.
     pub fn new(
@@ -226,14 +280,15 @@ impl Engine {
             .find(|(n, _)| n == "F_exp")
             .map(|(_, v)| *v)
             .expect("the head records F_exp");
-        for (name, v) in [
-            ("labels", labels),
-            ("fov_mask", fov),
-            ("P_anc", p_anc),
-            ("gaussians", gaussians),
-            ("F_exp", f_exp),
-            ("M_sim", m_sim),
-        ] {
+        let fixed = SceneOutputs::NAMES.map(|name| match name {
+            "labels" => labels,
+            "fov_mask" => fov,
+            "P_anc" => p_anc,
+            "gaussians" => gaussians,
+            "F_exp" => f_exp,
+            _ => m_sim,
+        });
+        for (name, v) in SceneOutputs::NAMES.iter().zip(fixed) {
             g.output(v);
             outputs.push(name.to_string());
         }
@@ -357,26 +412,30 @@ impl Engine {
         if self.options.keep_stages {
             stages.insert("O".into(), occ.clone());
         }
+        let named = SceneOutputs::take(&self.outputs, outs, self.options.keep_stages);
+        let m_sim = named.m_sim.as_f32();
         let mut pred = Prediction {
-            labels: to_u8(&outs[0]),
-            fov_mask: to_u8(&outs[1]),
-            anchors: outs[2].as_u32().to_vec(),
-            anchor_scores: outs[2]
+            labels: to_u8(&named.labels),
+            fov_mask: to_u8(&named.fov_mask),
+            anchors: named.p_anc.as_u32().to_vec(),
+            anchor_scores: named
+                .p_anc
                 .as_u32()
                 .iter()
-                .map(|&i| outs[5].as_f32().get(i as usize).copied().unwrap_or(0.0))
+                .map(|&i| m_sim.get(i as usize).copied().unwrap_or(0.0))
                 .collect(),
-            gaussians: outs[3]
+            gaussians: named
+                .gaussians
                 .as_f32()
                 .chunks_exact(GAUSSIAN_LEN)
                 .map(|c| c.try_into().expect("11 values"))
                 .collect(),
-            gaussian_classes: gaussian_classes(&outs[4], self.config.classes),
+            gaussian_classes: gaussian_classes(&named.f_exp, self.config.classes),
             stages,
         };
         if self.options.keep_stages {
-            for (name, t) in self.outputs.iter().zip(outs) {
-                pred.stages.insert(name.clone(), widened(t));
+            for (name, t) in named.all {
+                pred.stages.insert(name, widened(t));
             }
         }
         Ok(pred)

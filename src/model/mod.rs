@@ -17,7 +17,7 @@ pub mod tpv;
 pub mod voxel;
 pub mod weights;
 
-pub use config::{Config, Similarity};
+pub use config::{Config, ConfigError, Similarity};
 pub use engine::{Engine, EngineError, EngineOptions, Precision, Prediction};
 pub use frame::{FrameInput, View};
 pub use weights::{Weights, WeightsError};

@@ -2,20 +2,22 @@
 //! grid, the camera image and calibration, and — when the model ran here — the FOV
 //! mask, anchors and Gaussians.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use glam::{Quat, Vec3};
 
-use super::scene::Ellipsoid;
-use crate::complete::to_submission_grid;
+use super::primitives::Ellipsoid;
 use crate::data::calib::{Calib, Mat4};
+use crate::data::grid::{to_submission_grid, GridMismatch};
 use crate::data::image::{read_rgb, RgbImage};
 use crate::data::labelmap::LabelMap;
 use crate::data::layout::Sequence;
 use crate::data::voxels::{read_completion_target, read_voxel_labels};
+use crate::data::DataError;
 use crate::data::VoxelGrid;
 use crate::input::{FrameLoader, JobFrame, SequenceFiles};
 use crate::model::config::ORIGIN;
+use crate::model::EngineError;
 use crate::model::{Engine, Prediction};
 
 /// Where a frame's prediction comes from.
@@ -56,8 +58,23 @@ pub struct ViewerFrame {
     pub extras: ModelExtras,
 }
 
-fn err(path: &Path, e: impl std::fmt::Display) -> String {
-    format!("{}: {e}", path.display())
+/// Why a viewer frame could not be loaded.
+#[derive(Debug, thiserror::Error)]
+pub enum ViewerError {
+    #[error(transparent)]
+    Data(#[from] DataError),
+    #[error(transparent)]
+    Engine(#[from] EngineError),
+    #[error("{}: {source}", path.display())]
+    Grid { path: PathBuf, source: GridMismatch },
+    #[error("no model to run")]
+    NoModel,
+    #[error("sequence {sequence} frame {frame}: neither a prediction nor ground truth ({})", gt.display())]
+    NothingToShow {
+        sequence: String,
+        frame: u32,
+        gt: PathBuf,
+    },
 }
 
 /// Where the viewer's frames come from: one sequence of a dataset, its label map, the
@@ -92,7 +109,7 @@ impl FrameSource {
 
     /// Loads `frame` (the image, calibration and ground truth where present) with its
     /// prediction.
-    pub fn load(&mut self, frame: u32) -> Result<ViewerFrame, String> {
+    pub fn load(&mut self, frame: u32) -> Result<ViewerFrame, ViewerError> {
         let grid = VoxelGrid::SEMANTIC_KITTI;
         let s = &self.files;
         let seq = s.name.clone();
@@ -100,8 +117,7 @@ impl FrameSource {
         let image = image_path
             .exists()
             .then(|| read_rgb(&image_path))
-            .transpose()
-            .map_err(|e| e.to_string())?;
+            .transpose()?;
         let calib = match s.calib() {
             Ok(c) => c.tr().ok().map(|tr| (c, tr)),
             Err(_) => None,
@@ -110,8 +126,7 @@ impl FrameSource {
         let gt = gt_path
             .exists()
             .then(|| read_completion_target(&gt_path, &grid, self.map))
-            .transpose()
-            .map_err(|e| e.to_string())?;
+            .transpose()?;
         let mut extras = ModelExtras::default();
         let pred = match &self.prediction {
             PredictionSource::None => None,
@@ -121,34 +136,33 @@ impl FrameSource {
                 } else {
                     p.clone()
                 };
-                let raw = read_voxel_labels(&file, &grid).map_err(|e| e.to_string())?;
-                Some(
-                    self.map
-                        .to_classes(&raw, &file)
-                        .map_err(|e| e.to_string())?,
-                )
+                let raw = read_voxel_labels(&file, &grid)?;
+                Some(self.map.to_classes(&raw, &file)?)
             }
             PredictionSource::Model => {
-                let (engine, loader) = self.model.as_mut().ok_or("no model to run")?;
-                let input = loader
-                    .load(&JobFrame {
-                        sequence: seq.clone(),
-                        frame,
-                    })
-                    .map_err(|e| e.to_string())?;
-                let p = engine.run(&input).map_err(|e| e.to_string())?;
+                let (engine, loader) = self.model.as_mut().ok_or(ViewerError::NoModel)?;
+                let input = loader.load(&JobFrame {
+                    sequence: seq.clone(),
+                    frame,
+                })?;
+                let p = engine.run(&input)?;
                 extras = model_extras(engine, &p);
                 Some(
-                    to_submission_grid(&p.labels, engine.config.output_grid, grid.dims)
-                        .map_err(|e| err(&image_path, e))?,
+                    to_submission_grid(&p.labels, engine.config.output_grid, grid.dims).map_err(
+                        |source| ViewerError::Grid {
+                            path: image_path.clone(),
+                            source,
+                        },
+                    )?,
                 )
             }
         };
         if pred.is_none() && gt.is_none() {
-            return Err(format!(
-                "sequence {seq} frame {frame}: neither a prediction nor ground truth ({})",
-                gt_path.display()
-            ));
+            return Err(ViewerError::NothingToShow {
+                sequence: seq,
+                frame,
+                gt: gt_path,
+            });
         }
         Ok(ViewerFrame {
             sequence: seq,

@@ -7,18 +7,9 @@ use glam::{Mat4, Vec3};
 use wgpu::util::DeviceExt;
 
 use super::camera::OrbitCamera;
-use super::scene::Instance;
+use super::primitives::{Instance, Layers};
 use crate::data::image::RgbImage;
 use crate::gpu::shaders;
-
-/// What one picture holds.
-#[derive(Clone, Debug, Default)]
-pub struct Layers {
-    /// Opaque cubes.
-    pub cubes: Vec<Instance>,
-    /// Translucent spheres (ellipsoids), alpha from their colour.
-    pub spheres: Vec<Instance>,
-}
 
 /// Lighting.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]

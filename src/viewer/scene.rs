@@ -2,7 +2,9 @@
 //! a class grid in one of four modes, the anchors, the Gaussians as ellipsoids and the
 //! camera frustum.
 
-use glam::{Mat3, Quat, Vec3};
+use glam::{Mat3, Vec3};
+
+use super::primitives::{Ellipsoid, Instance};
 
 use crate::data::labelmap::LabelMap;
 use crate::data::VoxelGrid;
@@ -28,56 +30,6 @@ pub const WRONG_CLASS: [u8; 3] = [250, 200, 30];
 pub const CORRECT: [u8; 3] = [150, 150, 150];
 /// Ignored ground truth (255).
 pub const IGNORED: u8 = 255;
-
-/// One mesh instance: `world = center + axes * vertex` (axes as columns), and the
-/// normal matrix for shading.
-#[derive(Clone, Copy, Debug, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
-#[repr(C)]
-pub struct Instance {
-    pub center: [f32; 3],
-    pub _pad0: f32,
-    pub axes: [[f32; 4]; 3],
-    pub normal: [[f32; 4]; 3],
-    pub color: [f32; 4],
-}
-
-impl Instance {
-    pub fn new(center: Vec3, axes: Mat3, rgb: [u8; 3], alpha: f32) -> Self {
-        let n = axes.inverse().transpose();
-        let col = |m: Mat3, i: usize| {
-            let c = m.col(i);
-            [c.x, c.y, c.z, 0.0]
-        };
-        Self {
-            center: center.to_array(),
-            _pad0: 0.0,
-            axes: [col(axes, 0), col(axes, 1), col(axes, 2)],
-            normal: [col(n, 0), col(n, 1), col(n, 2)],
-            color: [
-                rgb[0] as f32 / 255.0,
-                rgb[1] as f32 / 255.0,
-                rgb[2] as f32 / 255.0,
-                alpha,
-            ],
-        }
-    }
-
-    /// An axis-aligned box of half-extents `half`.
-    pub fn cuboid(center: Vec3, half: Vec3, rgb: [u8; 3], alpha: f32) -> Self {
-        Self::new(center, Mat3::from_diagonal(half), rgb, alpha)
-    }
-}
-
-/// A Gaussian to draw: mean (metres), per-axis sigma (metres), rotation, opacity,
-/// class.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Ellipsoid {
-    pub mean: Vec3,
-    pub sigma: Vec3,
-    pub rotation: Quat,
-    pub opacity: f32,
-    pub class: u8,
-}
 
 /// Options of the voxel layer.
 #[derive(Clone, Debug, PartialEq)]
@@ -323,42 +275,4 @@ impl Default for Overlays {
             frustum: false,
         }
     }
-}
-
-/// The 3D layers of a frame.
-pub fn frame_layers(
-    f: &super::frame::ViewerFrame,
-    map: &LabelMap,
-    style: &VoxelStyle,
-    overlays: &Overlays,
-) -> super::render::Layers {
-    let fov = f
-        .extras
-        .feature
-        .as_ref()
-        .filter(|_| !f.extras.fov.is_empty())
-        .map(|g| (f.extras.fov.as_slice(), g.dims));
-    let mut cubes = voxel_instances(&f.grid, f.pred.as_deref(), f.gt.as_deref(), fov, map, style);
-    if overlays.anchors {
-        if let Some(feature) = &f.extras.feature {
-            cubes.extend(anchor_instances(
-                feature,
-                &f.extras.anchors,
-                &f.extras.anchor_scores,
-            ));
-        }
-    }
-    if overlays.frustum {
-        if let (Some((calib, tr)), Some(img)) = (&f.calib, &f.image) {
-            let (apex, corners) =
-                super::project::camera_frustum(calib, tr, (img.width, img.height), 50.0);
-            cubes.extend(frustum_instances(apex, corners, [240, 240, 240]));
-        }
-    }
-    let spheres = if overlays.gaussians {
-        ellipsoid_instances(&f.extras.gaussians, overlays.sigma, map, &style.hidden)
-    } else {
-        Vec::new()
-    };
-    super::render::Layers { cubes, spheres }
 }
