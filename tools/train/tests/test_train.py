@@ -283,3 +283,37 @@ def test_self_distillation_keeps_an_ema_teacher(tree, tmp_path):
     moved = [k for k in student if "running" not in k
              and not torch.equal(student[k], teacher[k])]
     assert len(moved) > len(student) // 2, text
+
+
+def test_anchor_guidance_ranks_occupied_feature_voxels_first(tree):
+    # feature_occupancy: a feature voxel is occupied when any of its u^3 output voxels
+    # holds a class 1..N-1, known unless all of them are ignored.
+    cfg = load_config("tiny")
+    X, Y, Z = cfg.feature_grid
+    u = cfg.upsample
+    gt = torch.zeros(X * u, Y * u, Z * u, dtype=torch.uint8)
+    gt[0, 0, 0] = 3                      # feature voxel (0, 0, 0): occupied
+    gt[u:2 * u, 0:u, 0:u] = 255          # feature voxel (1, 0, 0): all ignored
+    gt[2 * u, 0, 0] = 255                # feature voxel (2, 0, 0): partly ignored, empty
+    occ, known = T.feature_occupancy(gt.reshape(-1), cfg)
+    flat = lambda x, y, z: (x * Y + y) * Z + z  # noqa: E731
+    assert occ[flat(0, 0, 0)] == 1 and known[flat(0, 0, 0)]
+    assert not known[flat(1, 0, 0)]
+    assert occ[flat(2, 0, 0)] == 0 and known[flat(2, 0, 0)]
+    assert occ.sum() == 1 and known.sum() == X * Y * Z - 1
+
+    # The loss falls as the occupied voxels move up the ranking, and its gradient pushes
+    # their scores up and the empty ones down; unknown voxels get no gradient.
+    g = torch.Generator().manual_seed(0)
+    occupied = (torch.rand(X * Y * Z, generator=g) < 0.1).float()
+    known = torch.rand(X * Y * Z, generator=g) < 0.9
+    noise = torch.randn(X * Y * Z, generator=g)
+    good = T.L.anchor_guidance_loss(noise + 3 * occupied, occupied, known)
+    bad = T.L.anchor_guidance_loss(noise - 3 * occupied, occupied, known)
+    assert good.item() < 0.25 * bad.item(), (good, bad)
+    s = noise.clone().requires_grad_(True)
+    T.L.anchor_guidance_loss(s, occupied, known).backward()
+    k = known.bool()
+    assert (s.grad[k & (occupied == 1)] < 0).float().mean() > 0.95
+    assert (s.grad[k & (occupied == 0)] > 0).float().mean() > 0.95
+    assert torch.all(s.grad[~k] == 0)
