@@ -92,13 +92,13 @@ def orth_loss(w: torch.Tensor, lam: float = 1e-6) -> torch.Tensor:
     return lam * (g - eye).abs().sum()
 
 
-def anchor_guidance_loss(m_sim: torch.Tensor, occupied: torch.Tensor, known: torch.Tensor):
-    """Ranks the similarity higher at occupied feature voxels than at empty ones (the
-    anchors are its top K): balanced BCE on the standardised scores, over the voxels
-    whose ground truth is known. Only the ranking matters to the top-K, so the scores
-    are standardised first; a training aid outside SPEC section 4.6 (--anchor-guidance)."""
-    s = m_sim.reshape(-1)[known]
-    t = occupied[known]
+def anchor_guidance_loss(m_sim: torch.Tensor, occupied: torch.Tensor):
+    """Ranks the similarity higher at occupied feature voxels than at all others (the
+    anchors are its top K): balanced BCE on the standardised scores. Only the ranking
+    matters to the top-K, so the scores are standardised first. A training aid outside
+    SPEC section 4.6 (--anchor-guidance); the top-K itself passes no gradient to M_sim."""
+    s = m_sim.reshape(-1)
+    t = occupied.reshape(-1)
     z = (s - s.mean()) / (s.std() + 1e-6)
     pos = t.sum().clamp(min=1.0)
     neg = (1 - t).sum().clamp(min=1.0)

@@ -134,15 +134,13 @@ class TrainForward(nn.Module):
 
 
 def feature_occupancy(gt, cfg):
-    """The ground truth at the feature grid: (occupied [V] float, known [V] bool), a feature
-    voxel occupied when any of its u^3 output voxels holds a class 1..N-1, known unless
-    all of them are ignored (255)."""
+    """The ground truth at the feature grid: occupied [V] float, a feature voxel occupied
+    when any of its u^3 output voxels holds a class 1..N-1. Ignored (255) voxels count as
+    not occupied: anchors there cannot reach a loss, so the ranking puts them below."""
     X, Y, Z = cfg.feature_grid
     u = cfg.upsample
     b = gt.reshape(X, u, Y, u, Z, u).permute(0, 2, 4, 1, 3, 5).reshape(X * Y * Z, -1)
-    occupied = ((b > 0) & (b < 255)).any(dim=1)
-    known = (b != 255).any(dim=1)
-    return occupied.float(), known
+    return ((b > 0) & (b < 255)).any(dim=1).float()
 
 
 def class_weights(ds, n):
@@ -402,7 +400,7 @@ def main(argv=None):
                     }
                     if args.anchor_guidance:
                         terms["guidance"] = args.anchor_guidance * L.anchor_guidance_loss(
-                            m_sim.float(), *feature_occupancy(gt, cfg))
+                            m_sim.float(), feature_occupancy(gt, cfg))
                     if teacher is not None:
                         with torch.no_grad(), torch.autocast(run.device.type, dtype=amp_dtype,
                                                              enabled=amp_dtype is not None):

@@ -287,7 +287,7 @@ def test_self_distillation_keeps_an_ema_teacher(tree, tmp_path):
 
 def test_anchor_guidance_ranks_occupied_feature_voxels_first(tree):
     # feature_occupancy: a feature voxel is occupied when any of its u^3 output voxels
-    # holds a class 1..N-1, known unless all of them are ignored.
+    # holds a class 1..N-1; empty (0) and ignored (255) voxels are not.
     cfg = load_config("tiny")
     X, Y, Z = cfg.feature_grid
     u = cfg.upsample
@@ -295,25 +295,23 @@ def test_anchor_guidance_ranks_occupied_feature_voxels_first(tree):
     gt[0, 0, 0] = 3                      # feature voxel (0, 0, 0): occupied
     gt[u:2 * u, 0:u, 0:u] = 255          # feature voxel (1, 0, 0): all ignored
     gt[2 * u, 0, 0] = 255                # feature voxel (2, 0, 0): partly ignored, empty
-    occ, known = T.feature_occupancy(gt.reshape(-1), cfg)
+    gt[3 * u, 0, 0] = 255
+    gt[3 * u, 0, 1] = 9                  # feature voxel (3, 0, 0): ignored and occupied
+    occ = T.feature_occupancy(gt.reshape(-1), cfg)
     flat = lambda x, y, z: (x * Y + y) * Z + z  # noqa: E731
-    assert occ[flat(0, 0, 0)] == 1 and known[flat(0, 0, 0)]
-    assert not known[flat(1, 0, 0)]
-    assert occ[flat(2, 0, 0)] == 0 and known[flat(2, 0, 0)]
-    assert occ.sum() == 1 and known.sum() == X * Y * Z - 1
+    assert occ[flat(0, 0, 0)] == 1 and occ[flat(3, 0, 0)] == 1
+    assert occ[flat(1, 0, 0)] == 0 and occ[flat(2, 0, 0)] == 0
+    assert occ.sum() == 2 and occ.numel() == X * Y * Z
 
     # The loss falls as the occupied voxels move up the ranking, and its gradient pushes
-    # their scores up and the empty ones down; unknown voxels get no gradient.
+    # their scores up and the others down.
     g = torch.Generator().manual_seed(0)
     occupied = (torch.rand(X * Y * Z, generator=g) < 0.1).float()
-    known = torch.rand(X * Y * Z, generator=g) < 0.9
     noise = torch.randn(X * Y * Z, generator=g)
-    good = T.L.anchor_guidance_loss(noise + 3 * occupied, occupied, known)
-    bad = T.L.anchor_guidance_loss(noise - 3 * occupied, occupied, known)
+    good = T.L.anchor_guidance_loss(noise + 3 * occupied, occupied)
+    bad = T.L.anchor_guidance_loss(noise - 3 * occupied, occupied)
     assert good.item() < 0.25 * bad.item(), (good, bad)
     s = noise.clone().requires_grad_(True)
-    T.L.anchor_guidance_loss(s, occupied, known).backward()
-    k = known.bool()
-    assert (s.grad[k & (occupied == 1)] < 0).float().mean() > 0.95
-    assert (s.grad[k & (occupied == 0)] > 0).float().mean() > 0.95
-    assert torch.all(s.grad[~k] == 0)
+    T.L.anchor_guidance_loss(s, occupied).backward()
+    assert (s.grad[occupied == 1] < 0).float().mean() > 0.95
+    assert (s.grad[occupied == 0] > 0).float().mean() > 0.95
