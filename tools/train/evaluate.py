@@ -102,6 +102,11 @@ def diagnose(cfg, out, gt):
     anchor_gt = np.array([np.bincount(g[a * u:(a + 1) * u, b * u:(b + 1) * u, c * u:(c + 1) * u]
                                       .reshape(-1), minlength=256).argmax()
                           for a, b, c in zip(x.tolist(), y.tolist(), z.tolist())])
+    # Anchors whose feature voxel holds any occupied output voxel (its majority may still
+    # be empty or ignored: surfaces with unobserved insides).
+    on_occupied = np.array([bool(((blk > 0) & (blk < 255)).any()) for blk in (
+        g[a * u:(a + 1) * u, b * u:(b + 1) * u, c * u:(c + 1) * u]
+        for a, b, c in zip(x.tolist(), y.tolist(), z.tolist()))])
     vg = out["V_gauss"].numpy().reshape(cfg.classes, -1)
     vv = out["V_voxel"].numpy().reshape(cfg.classes, -1)
     reach = np.abs(vg).sum(0) > 1e-6
@@ -111,6 +116,7 @@ def diagnose(cfg, out, gt):
     return {
         "anchors_in_empty": float((anchor_gt == 0).mean()),
         "anchors_in_ignored": float((anchor_gt == 255).mean()),
+        "anchors_on_occupied": float(on_occupied.mean()),
         "anchors_in_fov": float(out["fov_mask"].numpy().reshape(-1)[p.numpy()].mean()),
         "gauss_reach": float(reach.mean()),
         "gauss_over_voxel_l1": float(np.abs(vg[:, reach]).sum() / max(np.abs(vv[:, reach]).sum(), 1e-12)),
