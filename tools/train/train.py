@@ -87,6 +87,9 @@ def parse(argv=None):
     ap.add_argument("--anchor-guidance", type=float, default=0.0,
                     help="weight of a loss that ranks M_sim higher at occupied feature voxels "
                          "(0: off, SPEC 4.6's loss only)")
+    ap.add_argument("--no-gaussians", action="store_true",
+                    help="train V_voxel alone (the Gaussian branch's logits and L_align off): "
+                         "the ablation baseline the paper compares against")
     ap.add_argument("--backbone-init", default=None,
                     help="torchvision resnet50 state_dict (.pth) for image.*")
     ap.add_argument("--seed", type=int, default=0)
@@ -112,10 +115,11 @@ class TrainForward(nn.Module):
     and V_gauss at the loss voxels (all valid ones, or `idx`) and at the anchors' output
     voxels."""
 
-    def __init__(self, model, checkpoint=False):
+    def __init__(self, model, checkpoint=False, gaussians=True):
         super().__init__()
         self.model = model
         self.checkpoint = checkpoint
+        self.gaussians = gaussians
 
     def forward(self, images, mats, points, loss_idx, full_grid: bool):
         cfg = self.model.cfg
@@ -124,12 +128,13 @@ class TrainForward(nn.Module):
         if full_grid:
             n = cfg.classes
             v_vox = fw.head_full(self.model, t["f_fused"]).reshape(n, -1).t()
-            v_gs = fw.splat_full(cfg, t).reshape(n, -1).t()
+            v_gs = (fw.splat_full(cfg, t).reshape(n, -1).t() if self.gaussians
+                    else torch.zeros_like(v_vox))
             return (v_vox[loss_idx], v_gs[loss_idx], v_vox[anc], v_gs[anc], t["m_sim"])
         U, inv = torch.unique(torch.cat([loss_idx, anc]), return_inverse=True)
         pos_s, pos_a = inv[:loss_idx.numel()], inv[loss_idx.numel():]
         v_vox = fw.head_at(self.model, t["f_fused"], U)
-        v_gs = fw.splat_at(cfg, t, U)
+        v_gs = fw.splat_at(cfg, t, U) if self.gaussians else torch.zeros_like(v_vox)
         return (v_vox[pos_s], v_gs[pos_s], v_vox[pos_a], v_gs[pos_a], t["m_sim"])
 
 
@@ -294,7 +299,8 @@ def main(argv=None):
     if args.self_distill:
         teacher = copy.deepcopy(model)
         teacher.requires_grad_(False)
-    step_module = TrainForward(model, args.checkpoint_activations)
+    step_module = TrainForward(model, args.checkpoint_activations,
+                               gaussians=not args.no_gaussians)
     if run.world > 1:
         step_module = nn.parallel.DistributedDataParallel(
             step_module, device_ids=[run.local] if run.cuda else None)
@@ -396,7 +402,8 @@ def main(argv=None):
                         "scal_sem": L.sem_scal_loss(probs, tgt),
                         "scal_geo": L.geo_scal_loss(probs, tgt),
                         "orth": L.orth_loss(model.ssh.expand.weight),
-                        "align": L.align_loss(a_vox.float(), a_gs.float()),
+                        "align": (L.align_loss(a_vox.float(), a_gs.float())
+                                  if not args.no_gaussians else torch.zeros(())),
                     }
                     if args.anchor_guidance:
                         terms["guidance"] = args.anchor_guidance * L.anchor_guidance_loss(
