@@ -5,16 +5,13 @@
 // When the input is split into channel parts, later parts add onto the output
 // (accumulate) and only the last applies the epilogue (f32 outputs only).
 #include "common.wgsl"
+#include "conv_geom.wgsl"
 #dtype XT 1
 #dtype RT 4
 #dtype YT 5
 
 struct Params {
-    ic: u32, id: u32, ih: u32, iw: u32,
-    oc: u32, od: u32, oh: u32, ow: u32,
-    kd: u32, kh: u32, kw: u32,
-    sd: u32, sh: u32, sw: u32,
-    pd: u32, ph: u32, pw: u32,
+    g: ConvGeom,
     oc4: u32,
     accumulate: u32, epilogue: u32, relu: u32, residual: u32,
 }
@@ -30,37 +27,37 @@ struct Params {
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
         @builtin(local_invocation_index) lid: u32) {
     let t = thread_index(wid, nwg, lid);
-    let owb = (params.ow + 3u) / 4u;
+    let owb = (params.g.ow + 3u) / 4u;
     let ocb_n = params.oc4 / 4u;
-    let per_oc = params.od * params.oh * owb;
+    let per_oc = params.g.od * params.g.oh * owb;
     if (t >= ocb_n * per_oc) { return; }
     let ocb = t / per_oc;
     var r = t % per_oc;
     let xb = r % owb;
     r = r / owb;
-    let oy = r % params.oh;
-    let oz = r / params.oh;
+    let oy = r % params.g.oh;
+    let oz = r / params.g.oh;
     let x0 = xb * 4u;
 
     // Input column of each of the 4 outputs at kernel tap 0 (may be negative).
-    let ix0 = vec4<i32>(vec4<u32>(x0, x0 + 1u, x0 + 2u, x0 + 3u) * params.sw) - i32(params.pw);
-    let iw = i32(params.iw);
+    let ix0 = vec4<i32>(vec4<u32>(x0, x0 + 1u, x0 + 2u, x0 + 3u) * params.g.sw) - i32(params.g.pw);
+    let iw = i32(params.g.iw);
 
     var acc0 = vec4<f32>(0.0);
     var acc1 = vec4<f32>(0.0);
     var acc2 = vec4<f32>(0.0);
     var acc3 = vec4<f32>(0.0);
-    let taps = params.kd * params.kh * params.kw;
-    for (var ci = 0u; ci < params.ic; ci++) {
-        for (var a = 0u; a < params.kd; a++) {
-            let iz = i32(oz * params.sd + a) - i32(params.pd);
-            if (iz < 0 || iz >= i32(params.id)) { continue; }
-            for (var b = 0u; b < params.kh; b++) {
-                let iy = i32(oy * params.sh + b) - i32(params.ph);
-                if (iy < 0 || iy >= i32(params.ih)) { continue; }
-                let row = ((ci * params.id + u32(iz)) * params.ih + u32(iy)) * params.iw;
-                let wrow = ((ci * params.kd + a) * params.kh + b) * params.kw;
-                for (var c = 0u; c < params.kw; c++) {
+    let taps = params.g.kd * params.g.kh * params.g.kw;
+    for (var ci = 0u; ci < params.g.ic; ci++) {
+        for (var a = 0u; a < params.g.kd; a++) {
+            let iz = i32(oz * params.g.sd + a) - i32(params.g.pd);
+            if (iz < 0 || iz >= i32(params.g.id)) { continue; }
+            for (var b = 0u; b < params.g.kh; b++) {
+                let iy = i32(oy * params.g.sh + b) - i32(params.g.ph);
+                if (iy < 0 || iy >= i32(params.g.ih)) { continue; }
+                let row = ((ci * params.g.id + u32(iz)) * params.g.ih + u32(iy)) * params.g.iw;
+                let wrow = ((ci * params.g.kd + a) * params.g.kh + b) * params.g.kw;
+                for (var c = 0u; c < params.g.kw; c++) {
                     let wv = w[(wrow + c) * ocb_n + ocb];
                     let ix = ix0 + i32(c);
                     let inside = (ix >= vec4<i32>(0)) & (ix < vec4<i32>(iw));
@@ -77,15 +74,15 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
         }
     }
     let accs = array<vec4<f32>, 4>(acc0, acc1, acc2, acc3);
-    let plane = params.od * params.oh * params.ow;
+    let plane = params.g.od * params.g.oh * params.g.ow;
     let b4 = bias[ocb];
     for (var j = 0u; j < 4u; j++) {
         let ox = x0 + j;
-        if (ox >= params.ow) { break; }
+        if (ox >= params.g.ow) { break; }
         for (var o = 0u; o < 4u; o++) {
             let oc = ocb * 4u + o;
-            if (oc >= params.oc) { break; }
-            let idx = oc * plane + (oz * params.oh + oy) * params.ow + ox;
+            if (oc >= params.g.oc) { break; }
+            let idx = oc * plane + (oz * params.g.oh + oy) * params.g.ow + ox;
             var v = accs[j][o];
             if (params.accumulate != 0u) { v += f32(y[idx]); }
             if (params.epilogue != 0u) {

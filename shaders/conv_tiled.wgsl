@@ -18,17 +18,14 @@
 // With an f16 output the partial sums of a block go through the f32 scratch `part`
 // ([16, positions]) instead (`partial`), so that accumulation stays f32.
 #include "common.wgsl"
+#include "conv_geom.wgsl"
 #dtype XT 1
 #dtype RT 4
 #dtype YT 5
 #dtype X4T 6
 
 struct Params {
-    ic: u32, id: u32, ih: u32, iw: u32,
-    oc: u32, od: u32, oh: u32, ow: u32,
-    kd: u32, kh: u32, kw: u32,
-    sd: u32, sh: u32, sw: u32,
-    pd: u32, ph: u32, pw: u32,
+    g: ConvGeom,
     // First output channel of this launch's first block, first input channel of its
     // chunk; blocks of 16 channels in this launch, threads per block (whole workgroups,
     // so every workgroup works on one block).
@@ -101,46 +98,46 @@ struct Pos { live: bool, x0: u32, oy: u32, oz: u32, oc0: u32, wbase: u32 }
 fn position(t: u32) -> Pos {
     let blk = t / params.per_block;
     let s = t % params.per_block;
-    let owb = (params.ow + 3u) / 4u;
-    let n_pos = params.od * params.oh * owb;
+    let owb = (params.g.ow + 3u) / 4u;
+    let n_pos = params.g.od * params.g.oh * owb;
     var r = min(s, n_pos - 1u);
     let xb = r % owb;
     r = r / owb;
-    let taps = params.kd * params.kh * params.kw;
-    return Pos(s < n_pos, xb * 4u, r % params.oh, r / params.oh,
-               params.oc0 + blk * 16u, blk * params.ic * taps);
+    let taps = params.g.kd * params.g.kh * params.g.kw;
+    return Pos(s < n_pos, xb * 4u, r % params.g.oh, r / params.g.oh,
+               params.oc0 + blk * 16u, blk * params.g.ic * taps);
 }
 
 // Start of input row (ci, iz, iy) clamped into the tensor, and whether it is inside.
 // No early `continue` on padding rows: every lane must reach the broadcasts; padding
 // rows read a real row and are masked to zero.
 fn input_row(ci: u32, iz: i32, iy: i32) -> vec2<u32> {
-    let inside = iz >= 0 && iz < i32(params.id) && iy >= 0 && iy < i32(params.ih);
-    let row = (((params.ic0 + ci) * params.id + u32(clamp(iz, 0, i32(params.id) - 1))) * params.ih
-               + u32(clamp(iy, 0, i32(params.ih) - 1))) * params.iw;
+    let inside = iz >= 0 && iz < i32(params.g.id) && iy >= 0 && iy < i32(params.g.ih);
+    let row = (((params.ic0 + ci) * params.g.id + u32(clamp(iz, 0, i32(params.g.id) - 1))) * params.g.ih
+               + u32(clamp(iy, 0, i32(params.g.ih) - 1))) * params.g.iw;
     return vec2<u32>(row, u32(inside));
 }
 
 // x[row + i] for i in [0, iw), else 0.
 fn x_at(row: vec2<u32>, i: i32) -> f32 {
-    let v = f32(x[row.x + u32(clamp(i, 0, i32(params.iw) - 1))]);
-    return select(0.0, v, row.y != 0u && i >= 0 && i < i32(params.iw));
+    let v = f32(x[row.x + u32(clamp(i, 0, i32(params.g.iw) - 1))]);
+    return select(0.0, v, row.y != 0u && i >= 0 && i < i32(params.g.iw));
 }
 
 fn store(p: Pos, acc: Acc) {
     if (!p.live) { return; }
-    let plane = params.od * params.oh * params.ow;
-    let out_row = (p.oz * params.oh + p.oy) * params.ow;
+    let plane = params.g.od * params.g.oh * params.g.ow;
+    let out_row = (p.oz * params.g.oh + p.oy) * params.g.ow;
     // An array for the dynamic indexing below.
     var accs = array<vec4<f32>, 16>(acc.a0, acc.a1, acc.a2, acc.a3, acc.a4, acc.a5, acc.a6,
         acc.a7, acc.a8, acc.a9, acc.a10, acc.a11, acc.a12, acc.a13, acc.a14, acc.a15);
     for (var o = 0u; o < 16u; o++) {
         let oc = p.oc0 + o;
-        if (oc >= params.oc) { break; }
+        if (oc >= params.g.oc) { break; }
         let b = bias[oc];
         for (var j = 0u; j < 4u; j++) {
             let ox = p.x0 + j;
-            if (ox >= params.ow) { break; }
+            if (ox >= params.g.ow) { break; }
             let idx = oc * plane + out_row + ox;
             let pidx = (oc - params.oc0) * plane + out_row + ox;
             var v = accs[o][j];
@@ -171,14 +168,14 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     if (t >= params.blocks * params.per_block) { return; }
     let p = position(t);
     var acc = zero_acc();
-    let ix0 = vec4<i32>(vec4<u32>(p.x0, p.x0 + 1u, p.x0 + 2u, p.x0 + 3u) * params.sw) - i32(params.pw);
-    for (var ci = 0u; ci < params.ic; ci++) {
-        for (var a = 0u; a < params.kd; a++) {
-            let iz = i32(p.oz * params.sd + a) - i32(params.pd);
-            for (var b = 0u; b < params.kh; b++) {
-                let row = input_row(ci, iz, i32(p.oy * params.sh + b) - i32(params.ph));
-                let wrow = ((ci * params.kd + a) * params.kh + b) * params.kw;
-                for (var c = 0u; c < params.kw; c++) {
+    let ix0 = vec4<i32>(vec4<u32>(p.x0, p.x0 + 1u, p.x0 + 2u, p.x0 + 3u) * params.g.sw) - i32(params.g.pw);
+    for (var ci = 0u; ci < params.g.ic; ci++) {
+        for (var a = 0u; a < params.g.kd; a++) {
+            let iz = i32(p.oz * params.g.sd + a) - i32(params.g.pd);
+            for (var b = 0u; b < params.g.kh; b++) {
+                let row = input_row(ci, iz, i32(p.oy * params.g.sh + b) - i32(params.g.ph));
+                let wrow = ((ci * params.g.kd + a) * params.g.kh + b) * params.g.kw;
+                for (var c = 0u; c < params.g.kw; c++) {
                     let ix = ix0 + i32(c);
                     let xv = vec4<f32>(x_at(row, ix.x), x_at(row, ix.y), x_at(row, ix.z), x_at(row, ix.w));
                     let wv = weights(p.wbase + wrow + c, lane);
@@ -201,13 +198,13 @@ fn main_k3s1(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg
     if (t >= params.blocks * params.per_block) { return; }
     let p = position(t);
     var acc = zero_acc();
-    let i0 = i32(p.x0) - i32(params.pw);
-    for (var ci = 0u; ci < params.ic; ci++) {
-        for (var a = 0u; a < params.kd; a++) {
-            let iz = i32(p.oz * params.sd + a) - i32(params.pd);
-            for (var b = 0u; b < params.kh; b++) {
-                let row = input_row(ci, iz, i32(p.oy * params.sh + b) - i32(params.ph));
-                let wrow = ((ci * params.kd + a) * params.kh + b) * 3u;
+    let i0 = i32(p.x0) - i32(params.g.pw);
+    for (var ci = 0u; ci < params.g.ic; ci++) {
+        for (var a = 0u; a < params.g.kd; a++) {
+            let iz = i32(p.oz * params.g.sd + a) - i32(params.g.pd);
+            for (var b = 0u; b < params.g.kh; b++) {
+                let row = input_row(ci, iz, i32(p.oy * params.g.sh + b) - i32(params.g.ph));
+                let wrow = ((ci * params.g.kd + a) * params.g.kh + b) * 3u;
                 var xa: vec4<f32>;
                 var xb: vec2<f32>;
                 if (ALIGNED) {
@@ -243,11 +240,11 @@ fn main_k1(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: 
     if (t >= params.blocks * params.per_block) { return; }
     let p = position(t);
     var acc = zero_acc();
-    let plane = params.id * params.ih * params.iw;
-    let offset = (p.oz * params.sd * params.ih + p.oy * params.sh) * params.iw;
-    let i0 = i32(p.x0 * params.sw);
-    let sw = i32(params.sw);
-    for (var ci = 0u; ci < params.ic; ci++) {
+    let plane = params.g.id * params.g.ih * params.g.iw;
+    let offset = (p.oz * params.g.sd * params.g.ih + p.oy * params.g.sh) * params.g.iw;
+    let i0 = i32(p.x0 * params.g.sw);
+    let sw = i32(params.g.sw);
+    for (var ci = 0u; ci < params.g.ic; ci++) {
         let row = vec2<u32>((params.ic0 + ci) * plane + offset, 1u);
         var xv: vec4<f32>;
         if (ALIGNED) {

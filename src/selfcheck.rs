@@ -7,10 +7,13 @@ use std::sync::Arc;
 use crate::graph::{Graph, GraphError, ValueId};
 use crate::ops::conv::Conv;
 use crate::ops::elementwise::{BinaryOp, ChannelAffine, UnaryOp};
+use crate::ops::gather::GatherColumns;
 use crate::ops::matmul::Linear;
+use crate::ops::pool::MaxAxis;
 use crate::ops::pool::MaxPool2d;
 use crate::ops::reduce::LayerNorm;
-use crate::ops::Op;
+use crate::ops::reduce::{Argmax, Softmax};
+use crate::ops::upsample::Upsample3d;
 use crate::tensor::{DType, HostTensor};
 
 /// Deterministic pseudo-random values in [-1, 1) (SplitMix64).
@@ -48,27 +51,27 @@ pub fn graph() -> Result<(Graph, Vec<(ValueId, HostTensor)>), GraphError> {
         3,
     )
     .relu(true);
-    let x = g.add("stem", Op::Conv(stem), &[image])?;
+    let x = g.add("stem", stem, &[image])?;
     let x = g.add(
         "pool",
-        Op::MaxPool2d(MaxPool2d {
+        MaxPool2d {
             kernel: 3,
             stride: 2,
             padding: 1,
-        }),
+        },
         &[x],
     )?;
     let x = g.add(
         "proj",
-        Op::Conv(Conv::new(
+        Conv::new(
             random_tensor(&[5, 6, 1, 1], 3),
             Some(random_values(5, 4)),
             1,
             0,
-        )),
+        ),
         &[x],
     )?;
-    let x = g.add("sig", Op::Unary(UnaryOp::Sigmoid), &[x])?;
+    let x = g.add("sig", UnaryOp::Sigmoid, &[x])?;
     g.output(x);
 
     let c1 = Conv::new(
@@ -78,46 +81,46 @@ pub fn graph() -> Result<(Graph, Vec<(ValueId, HostTensor)>), GraphError> {
         1,
     )
     .relu(true);
-    let v = g.add("conv3d", Op::Conv(c1), &[volume])?;
+    let v = g.add("conv3d", c1, &[volume])?;
     let c2 = Conv::new(random_tensor(&[8, 8, 3, 3, 3], 7), None, 1, 1)
         .relu(true)
         .with_residual(true);
-    let v = g.add("residual", Op::Conv(c2), &[v, volume])?;
+    let v = g.add("residual", c2, &[v, volume])?;
     let bn = ChannelAffine {
         scale: random_values(8, 8),
         shift: random_values(8, 9),
         relu: false,
     };
-    let v = g.add("bn", Op::ChannelAffine(bn), &[v])?;
+    let v = g.add("bn", bn, &[v])?;
     let d = g.add(
         "down",
-        Op::Conv(Conv::new(random_tensor(&[4, 8, 3, 3, 3], 10), None, 2, 1)),
+        Conv::new(random_tensor(&[4, 8, 3, 3, 3], 10), None, 2, 1),
         &[v],
     )?;
-    let up = g.add("up", Op::Upsample3d { factor: 2 }, &[d])?;
-    let t = g.add("tanh", Op::Unary(UnaryOp::Tanh), &[up])?;
-    let e = g.add("exp", Op::Unary(UnaryOp::Exp), &[t])?;
-    let m = g.add("mul", Op::Binary(BinaryOp::Mul), &[e, up])?;
-    let s = g.add("softmax", Op::Softmax, &[m])?;
-    let s = g.add("add", Op::Binary(BinaryOp::Add), &[s, m])?;
+    let up = g.add("up", Upsample3d { factor: 2 }, &[d])?;
+    let t = g.add("tanh", UnaryOp::Tanh, &[up])?;
+    let e = g.add("exp", UnaryOp::Exp, &[t])?;
+    let m = g.add("mul", BinaryOp::Mul, &[e, up])?;
+    let s = g.add("softmax", Softmax, &[m])?;
+    let s = g.add("add", BinaryOp::Add, &[s, m])?;
     let ln = LayerNorm {
         weight: random_values(4, 11),
         bias: random_values(4, 12),
         eps: 1e-5,
     };
-    let n = g.add("layernorm", Op::LayerNorm(ln), &[s])?;
-    let plane = g.add("pool_xy", Op::MaxAxis { axis: 3 }, &[v])?;
+    let n = g.add("layernorm", ln, &[s])?;
+    let plane = g.add("pool_xy", MaxAxis { axis: 3 }, &[v])?;
     g.output(plane);
-    let a = g.add("relu", Op::Unary(UnaryOp::Relu), &[n])?;
-    let labels = g.add("argmax", Op::Argmax, &[a])?;
+    let a = g.add("relu", UnaryOp::Relu, &[n])?;
+    let labels = g.add("argmax", Argmax, &[a])?;
     g.output(labels);
-    let anchors = g.add("gather", Op::GatherColumns, &[v, indices])?;
+    let anchors = g.add("gather", GatherColumns, &[v, indices])?;
     let lin = Linear {
         weight: Arc::new(random_tensor(&[11, 8], 13)),
         bias: Some(random_values(11, 14)),
         relu: false,
     };
-    let props = g.add("linear", Op::Linear(lin), &[anchors])?;
+    let props = g.add("linear", lin, &[anchors])?;
     g.output(props);
 
     let inputs = vec![

@@ -11,7 +11,8 @@ use sphere::graph::gpu::GpuExecutor;
 use sphere::graph::GraphError;
 use sphere::ops::conv::Conv;
 use sphere::ops::elementwise::{BinaryOp, ChannelAffine, UnaryOp};
-use sphere::ops::matmul::Linear;
+use sphere::ops::matmul::{Linear, MatMul};
+use sphere::ops::reduce::Softmax;
 use sphere::ops::Op;
 use sphere::selfcheck::{self, random_tensor, random_values};
 use sphere::tensor::TensorData;
@@ -137,14 +138,14 @@ fn tensor_over_the_real_binding_limit() {
     let mut g = Graph::new();
     let a = g.input("a", &shape, DType::F32);
     let b = g.input("b", &shape, DType::F32);
-    let s = g.add("add", Op::Binary(BinaryOp::Add), &[a, b]).unwrap();
+    let s = g.add("add", Op::new(BinaryOp::Add), &[a, b]).unwrap();
     let affine = ChannelAffine {
         scale: random_values(rows, 1),
         shift: random_values(rows, 2),
         relu: false,
     };
-    let s = g.add("affine", Op::ChannelAffine(affine), &[s]).unwrap();
-    let y = g.add("relu", Op::Unary(UnaryOp::Relu), &[s]).unwrap();
+    let s = g.add("affine", Op::new(affine), &[s]).unwrap();
+    let y = g.add("relu", Op::new(UnaryOp::Relu), &[s]).unwrap();
     g.output(y);
     let ta = random_tensor(&shape, 3);
     let tb = random_tensor(&shape, 4);
@@ -182,18 +183,18 @@ fn split_conv_matmul_linear_under_a_lowered_binding_limit() {
     ];
     // 2 input parts x 2 output parts (10 channels x 2 KiB = 20 KiB).
     assert_eq!(
-        common::dispatches(&small, Op::Conv(conv.clone()), &conv_inputs),
+        common::dispatches(&small, Op::new(conv.clone()), &conv_inputs),
         4
     );
-    let (got, want) = run_both_on(&small, Op::Conv(conv.clone()), &conv_inputs);
+    let (got, want) = run_both_on(&small, Op::new(conv.clone()), &conv_inputs);
     assert_close("split conv3d + residual", &got, &want, 1e-5, 1e-5);
     // The same split on the portable kernel (conv.wgsl).
     let plain = common::small_binding_ctx_with(16 * 1024, true);
     assert_eq!(
-        common::dispatches(&plain, Op::Conv(conv.clone()), &conv_inputs),
+        common::dispatches(&plain, Op::new(conv.clone()), &conv_inputs),
         4
     );
-    let (got, want) = run_both_on(&plain, Op::Conv(conv), &conv_inputs);
+    let (got, want) = run_both_on(&plain, Op::new(conv), &conv_inputs);
     assert_close(
         "split conv3d + residual (portable)",
         &got,
@@ -202,23 +203,23 @@ fn split_conv_matmul_linear_under_a_lowered_binding_limit() {
         1e-5,
     );
     let conv = Conv::new(random_tensor(&[9, 13, 3, 3], 9), None, 2, 1);
-    let (got, want) = run_both_on(&small, Op::Conv(conv), &[random_tensor(&[13, 31, 29], 10)]);
+    let (got, want) = run_both_on(&small, Op::new(conv), &[random_tensor(&[13, 31, 29], 10)]);
     assert_close("split conv2d stride 2", &got, &want, 1e-5, 1e-5);
     let mm = [random_tensor(&[300, 20], 11), random_tensor(&[20, 36], 12)];
-    assert!(common::dispatches(&small, Op::MatMul, &mm) >= 3);
-    let (got, want) = run_both_on(&small, Op::MatMul, &mm);
+    assert!(common::dispatches(&small, Op::new(MatMul), &mm) >= 3);
+    let (got, want) = run_both_on(&small, Op::new(MatMul), &mm);
     assert_close("split matmul", &got, &want, 1e-5, 1e-5);
     let lin = Linear {
         weight: Arc::new(random_tensor(&[17, 13], 13)),
         bias: Some(random_values(17, 14)),
         relu: true,
     };
-    let (got, want) = run_both_on(&small, Op::Linear(lin), &[random_tensor(&[401, 13], 15)]);
+    let (got, want) = run_both_on(&small, Op::new(lin), &[random_tensor(&[401, 13], 15)]);
     assert_close("split linear", &got, &want, 1e-5, 1e-5);
     // An op that cannot split says so and names the node.
     let mut g = Graph::new();
     let x = g.input("x", &[3, 40, 40], DType::F32);
-    let y = g.add("big_softmax", Op::Softmax, &[x]).unwrap();
+    let y = g.add("big_softmax", Op::new(Softmax), &[x]).unwrap();
     g.output(y);
     let err = GpuExecutor::new(&small, g)
         .err()
@@ -236,7 +237,7 @@ fn errors_name_the_node_or_input() {
     let x = g.input("image", &[3, 8, 8], DType::F32);
     let conv = Conv::new(random_tensor(&[4, 5, 3, 3], 1), None, 1, 1);
     let err = g
-        .add("image.stem.conv", Op::Conv(conv), &[x])
+        .add("image.stem.conv", Op::new(conv), &[x])
         .unwrap_err()
         .to_string();
     assert!(
@@ -244,7 +245,7 @@ fn errors_name_the_node_or_input() {
         "{err}"
     );
 
-    let y = g.add("relu", Op::Unary(UnaryOp::Relu), &[x]).unwrap();
+    let y = g.add("relu", Op::new(UnaryOp::Relu), &[x]).unwrap();
     g.output(y);
     let mut exec = CpuExecutor::new(g.clone()).unwrap();
     let wrong = HostTensor::zeros(&[3, 8, 9], DType::F32);
@@ -260,7 +261,7 @@ fn a_graph_larger_than_the_device_is_refused_before_allocating() {
     // 2 x 40000 x 40000 f32 = 12.8 GB: more than llvmpipe's max_buffer_size per part.
     let mut g = Graph::new();
     let x = g.input("x", &[2, 40_000, 40_000], DType::F32);
-    let y = g.add("relu", Op::Unary(UnaryOp::Relu), &[x]).unwrap();
+    let y = g.add("relu", Op::new(UnaryOp::Relu), &[x]).unwrap();
     g.output(y);
     let err = GpuExecutor::new(ctx(), g)
         .err()

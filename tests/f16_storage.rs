@@ -8,6 +8,10 @@ use std::sync::Arc;
 
 use sphere::ops::cast::cast_cpu;
 use sphere::ops::conv::Conv;
+use sphere::ops::gather::GatherColumns;
+use sphere::ops::pool::MaxAxis;
+use sphere::ops::reduce::Softmax;
+use sphere::ops::upsample::Upsample3d;
 use sphere::ops::Op;
 use sphere::selfcheck::{random_tensor, random_values};
 use sphere::{DType, GpuContext, HostTensor};
@@ -98,11 +102,11 @@ fn conv_with_f16_storage_matches_the_reference() {
             conv = conv.with_residual(true);
         }
         let label = format!("{name} {ic}->{oc} {dims:?} k{k} s{s} p{p}");
-        check_f16(common::ctx(), &label, Op::Conv(conv.clone()), &ins);
+        check_f16(common::ctx(), &label, Op::new(conv.clone()), &ins);
         check_f16(
             common::plain_ctx(),
             &format!("{label} (portable)"),
-            Op::Conv(conv),
+            Op::new(conv),
             &ins,
         );
     }
@@ -124,10 +128,10 @@ fn pointwise_conv_with_f16_storage() {
     let r = half(&random_tensor(&[13, 7, 8, 4], 103));
     let ins = [x, r];
     assert_eq!(
-        common::dispatches(common::plain_ctx(), Op::Conv(conv.clone()), &ins),
+        common::dispatches(common::plain_ctx(), Op::new(conv.clone()), &ins),
         1
     );
-    check_f16(common::plain_ctx(), "pointwise f16", Op::Conv(conv), &ins);
+    check_f16(common::plain_ctx(), "pointwise f16", Op::new(conv), &ins);
 }
 
 /// Inputs split over several bindings: with an f16 output the tiled kernel runs block
@@ -150,13 +154,13 @@ fn split_input_with_f16_output() {
     check_f16(
         &small,
         "split input, tiled",
-        Op::Conv(conv.clone()),
+        Op::new(conv.clone()),
         std::slice::from_ref(&x),
     );
     let portable = common::small_binding_ctx_with(16384, true);
     let mut g = sphere::Graph::new();
     let xv = g.input("x", &x.shape, DType::F16);
-    let y = g.add("conv", Op::Conv(conv), &[xv]).unwrap();
+    let y = g.add("conv", Op::new(conv), &[xv]).unwrap();
     g.output(y);
     let err = match sphere::graph::gpu::GpuExecutor::new(&portable, g) {
         Ok(_) => panic!("the portable kernel cannot sum split inputs into an f16 output"),
@@ -196,7 +200,7 @@ fn check_outputs(
 #[test]
 fn pools_upsampling_and_softmax_store_f16() {
     use sphere::ops::pool::MaxPool2d;
-    let pool = Op::MaxPool2d(MaxPool2d {
+    let pool = Op::new(MaxPool2d {
         kernel: 3,
         stride: 2,
         padding: 1,
@@ -217,7 +221,7 @@ fn pools_upsampling_and_softmax_store_f16() {
         check_outputs(
             common::ctx(),
             &format!("max axis {axis}"),
-            Op::MaxAxis { axis },
+            Op::new(MaxAxis { axis }),
             &[x],
             1,
             &[],
@@ -225,7 +229,7 @@ fn pools_upsampling_and_softmax_store_f16() {
     }
     for (shape, u) in [([3, 17, 13, 5], 2), ([2, 8, 8, 4], 4)] {
         let x = half(&random_tensor(&shape, 122));
-        let op = Op::Upsample3d { factor: u };
+        let op = Op::new(Upsample3d { factor: u });
         check_outputs(
             common::ctx(),
             &format!("upsample x{u} {shape:?}"),
@@ -236,7 +240,7 @@ fn pools_upsampling_and_softmax_store_f16() {
         );
     }
     let x = half(&random_tensor(&[3, 17, 13, 5], 123));
-    check_outputs(common::ctx(), "softmax", Op::Softmax, &[x], 1, &[]);
+    check_outputs(common::ctx(), "softmax", Op::new(Softmax), &[x], 1, &[]);
 }
 
 #[test]
@@ -258,7 +262,7 @@ fn tpv_fusion_gather_and_head_read_f16() {
             planes[2].clone(),
             fv.clone(),
         ];
-        let op = Op::TpvFuse(TpvFuse { cosine });
+        let op = Op::new(TpvFuse { cosine });
         check_outputs(
             common::ctx(),
             &format!("tpv cosine={cosine}"),
@@ -270,7 +274,8 @@ fn tpv_fusion_gather_and_head_read_f16() {
     }
     // Gather copies f16 values into f32 rows: exact.
     let idx = HostTensor::u32(&[5], vec![0, 269, 3, 3, 5000]);
-    let (got, want) = common::run_both_on(common::ctx(), Op::GatherColumns, &[fv.clone(), idx]);
+    let (got, want) =
+        common::run_both_on(common::ctx(), Op::new(GatherColumns), &[fv.clone(), idx]);
     assert_eq!(got, want, "gather of f16 columns");
     // The fused head on an f16 feature grid: labels and logits as the reference's.
     let (op, mut ins) = common::head_case(8, 6, [3.0, 3.0, 1.5]);
@@ -315,7 +320,7 @@ fn lifting_reads_f16_features() {
     let got = check_outputs(
         common::ctx(),
         "lift of f16 features",
-        Op::Lift(lift),
+        Op::new(lift),
         &ins,
         2,
         &[],

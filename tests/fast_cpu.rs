@@ -4,7 +4,7 @@ mod common;
 use std::sync::Arc;
 
 use sphere::ops::conv::Conv;
-use sphere::ops::matmul::Linear;
+use sphere::ops::matmul::{Linear, MatMul};
 use sphere::ops::Op;
 use sphere::selfcheck::{random_tensor, random_values};
 
@@ -39,14 +39,14 @@ fn conv_fast_path_matches_the_reference() {
             Conv::new(random_tensor(&wshape, 1), Some(random_values(oc, 2)), s, p).relu(true);
         check(
             &format!("conv {ic}->{oc} {dims:?} k{k} s{s}"),
-            Op::Conv(conv),
+            Op::new(conv),
             &[random_tensor(&xshape, 3)],
         );
     }
     let conv = Conv::new(random_tensor(&[6, 6, 3, 3, 3], 4), None, 1, 1).with_residual(true);
     check(
         "conv residual",
-        Op::Conv(conv),
+        Op::new(conv),
         &[
             random_tensor(&[6, 9, 7, 5], 5),
             random_tensor(&[6, 9, 7, 5], 6),
@@ -59,7 +59,7 @@ fn matmul_and_linear_fast_path_match_the_reference() {
     for (m, k, n) in [(17, 13, 5), (1, 1, 1), (64, 64, 64), (301, 20, 36)] {
         check(
             &format!("matmul {m}x{k}x{n}"),
-            Op::MatMul,
+            Op::new(MatMul),
             &[random_tensor(&[m, k], 7), random_tensor(&[k, n], 8)],
         );
     }
@@ -68,17 +68,14 @@ fn matmul_and_linear_fast_path_match_the_reference() {
         bias: Some(random_values(11, 10)),
         relu: true,
     };
-    check("linear", Op::Linear(lin), &[random_tensor(&[17, 13], 11)]);
+    check("linear", Op::new(lin), &[random_tensor(&[17, 13], 11)]);
 }
 
 #[test]
 fn head_fast_path_equals_the_reference_bit_for_bit() {
     let (op, ins) = common::head_case(16, 10, [4.0, 3.0, 1.5]);
-    let Op::HeadSplat(head) = &op else {
-        unreachable!()
-    };
     let [f, gauss, f_exp] = [&ins[0], &ins[1], &ins[2]];
-    let want = head.cpu(f, gauss, f_exp);
+    let want = op.cpu(&[f, gauss, f_exp]);
     // What the cpu backend runs for the node.
     let got = op.cpu_fast(&[f, gauss, f_exp]);
     assert_eq!(got, want);

@@ -6,11 +6,15 @@ mod common;
 use std::sync::Arc;
 
 use common::{check, ctx, run_both_on};
+use sphere::ops::cast::Cast;
 use sphere::ops::conv::Conv;
 use sphere::ops::elementwise::{BinaryOp, ChannelAffine, UnaryOp};
+use sphere::ops::gather::GatherColumns;
 use sphere::ops::matmul::Linear;
-use sphere::ops::pool::MaxPool2d;
-use sphere::ops::reduce::LayerNorm;
+use sphere::ops::matmul::MatMul;
+use sphere::ops::pool::{MaxAxis, MaxPool2d};
+use sphere::ops::reduce::{Argmax, LayerNorm, Softmax};
+use sphere::ops::upsample::Upsample3d;
 use sphere::ops::Op;
 use sphere::selfcheck::{random_tensor, random_values};
 use sphere::{DType, HostTensor};
@@ -27,12 +31,12 @@ fn unary_ops() {
     for op in [UnaryOp::Relu, UnaryOp::Sigmoid, UnaryOp::Tanh, UnaryOp::Exp] {
         for shape in [&ODD[..], &[4, 64, 64][..]] {
             let x = scaled(shape, 1, 6.0);
-            check(&format!("{op:?} {shape:?}"), Op::Unary(op), &[x]);
+            check(&format!("{op:?} {shape:?}"), Op::new(op), &[x]);
         }
     }
     // tanh must saturate, never give NaN from inf/inf.
     let x = HostTensor::f32(&[4], vec![-200.0, -30.0, 30.0, 200.0]);
-    let (got, _) = run_both_on(ctx(), Op::Unary(UnaryOp::Tanh), &[x]);
+    let (got, _) = run_both_on(ctx(), Op::new(UnaryOp::Tanh), &[x]);
     assert_eq!(got.as_f32(), &[-1.0, -1.0, 1.0, 1.0]);
 }
 
@@ -42,7 +46,7 @@ fn binary_ops() {
         for shape in [&ODD[..], &[8, 32, 32][..]] {
             check(
                 &format!("{op:?} {shape:?}"),
-                Op::Binary(op),
+                Op::new(op),
                 &[random_tensor(shape, 2), random_tensor(shape, 3)],
             );
         }
@@ -53,7 +57,7 @@ fn binary_ops() {
 fn channel_affine() {
     for (shape, relu) in [(&ODD[..], false), (&[16, 8, 8, 4][..], true)] {
         let c = shape[0];
-        let op = Op::ChannelAffine(ChannelAffine {
+        let op = Op::new(ChannelAffine {
             scale: random_values(c, 4),
             shift: random_values(c, 5),
             relu,
@@ -77,14 +81,14 @@ fn matmul_odd_and_round() {
     ] {
         let a = random_tensor(&[m, k], 7);
         let b = random_tensor(&[k, n], 8);
-        check(&format!("matmul {m}x{k}x{n}"), Op::MatMul, &[a, b]);
+        check(&format!("matmul {m}x{k}x{n}"), Op::new(MatMul), &[a, b]);
     }
 }
 
 #[test]
 fn linear_with_bias_and_relu() {
     for (m, i, o, relu) in [(17, 13, 5, false), (32, 16, 11, true), (64, 128, 20, false)] {
-        let op = Op::Linear(Linear {
+        let op = Op::new(Linear {
             weight: Arc::new(random_tensor(&[o, i], 9)),
             bias: Some(random_values(o, 10)),
             relu,
@@ -120,7 +124,7 @@ fn conv2d_any_kernel_stride_padding() {
         .relu(oc % 2 == 1);
         common::check_variants(
             &format!("conv2d {ic}->{oc} {h}x{w} k{k} s{s} p{p}"),
-            Op::Conv(conv),
+            Op::new(conv),
             &[random_tensor(&[ic, h, w], 14)],
         );
     }
@@ -147,7 +151,7 @@ fn conv3d_3x3x3_and_1x1x1() {
         .relu(true);
         common::check_variants(
             &format!("conv3d {ic}->{oc} {dims:?} k{k} s{s} p{p}"),
-            Op::Conv(conv),
+            Op::new(conv),
             &[random_tensor(&[ic, dims[0], dims[1], dims[2]], 17)],
         );
     }
@@ -166,13 +170,13 @@ fn conv3d_residual_epilogue() {
     .with_residual(true);
     let x = random_tensor(&[c, d[0], d[1], d[2]], 20);
     let r = random_tensor(&[c, d[0], d[1], d[2]], 21);
-    common::check_variants("conv3d residual", Op::Conv(conv), &[x, r]);
+    common::check_variants("conv3d residual", Op::new(conv), &[x, r]);
 }
 
 #[test]
 fn maxpool2d_3x3_stride2_pad1() {
     for shape in [[5, 17, 13], [8, 32, 32], [3, 185, 610]] {
-        let op = Op::MaxPool2d(MaxPool2d {
+        let op = Op::new(MaxPool2d {
             kernel: 3,
             stride: 2,
             padding: 1,
@@ -191,7 +195,7 @@ fn max_over_each_axis() {
         for shape in [[5, 17, 13, 5], [8, 16, 16, 4]] {
             check(
                 &format!("max axis {axis} {shape:?}"),
-                Op::MaxAxis { axis },
+                Op::new(MaxAxis { axis }),
                 &[random_tensor(&shape, 23)],
             );
         }
@@ -203,7 +207,7 @@ fn trilinear_upsample() {
     for (shape, u) in [([3, 17, 13, 5], 2), ([2, 8, 8, 4], 4), ([1, 5, 3, 1], 3)] {
         check(
             &format!("upsample x{u} {shape:?}"),
-            Op::Upsample3d { factor: u },
+            Op::new(Upsample3d { factor: u }),
             &[random_tensor(&shape, 24)],
         );
     }
@@ -214,7 +218,7 @@ fn trilinear_matches_pytorch_by_hand() {
     // F.interpolate(x, scale_factor=2, mode="trilinear", align_corners=False) of a
     // [1,1,2,1,1] ramp [0, 1] along x gives [0, 0.25, 0.75, 1] (then repeated in y, z).
     let x = HostTensor::f32(&[1, 2, 1, 1], vec![0.0, 1.0]);
-    let (got, want) = run_both_on(ctx(), Op::Upsample3d { factor: 2 }, &[x]);
+    let (got, want) = run_both_on(ctx(), Op::new(Upsample3d { factor: 2 }), &[x]);
     let expect = [
         0.0, 0.0, 0.0, 0.0, 0.25, 0.25, 0.25, 0.25, 0.75, 0.75, 0.75, 0.75, 1.0, 1.0, 1.0, 1.0,
     ];
@@ -226,7 +230,7 @@ fn trilinear_matches_pytorch_by_hand() {
 fn layernorm_over_channels() {
     for shape in [[17, 13, 5], [32, 16, 16]] {
         let c = shape[0];
-        let op = Op::LayerNorm(LayerNorm {
+        let op = Op::new(LayerNorm {
             weight: random_values(c, 25),
             bias: random_values(c, 26),
             eps: 1e-5,
@@ -244,7 +248,7 @@ fn softmax_over_channels() {
     for shape in [[17, 13, 5], [3, 32, 32]] {
         check(
             &format!("softmax {shape:?}"),
-            Op::Softmax,
+            Op::new(Softmax),
             &[scaled(&shape, 28, 20.0)],
         );
     }
@@ -253,12 +257,12 @@ fn softmax_over_channels() {
 #[test]
 fn argmax_over_channels_ties_to_lower() {
     for shape in [[17, 13, 5], [20, 16, 16]] {
-        let (got, want) = run_both_on(ctx(), Op::Argmax, &[random_tensor(&shape, 29)]);
+        let (got, want) = run_both_on(ctx(), Op::new(Argmax), &[random_tensor(&shape, 29)]);
         assert_eq!(got, want, "argmax {shape:?}");
     }
     // Ties: channels 1 and 3 hold the same maximum -> 1.
     let x = HostTensor::f32(&[4, 2], vec![0.0, 5.0, 2.0, 5.0, 1.0, 5.0, 2.0, 5.0]);
-    let (got, want) = run_both_on(ctx(), Op::Argmax, &[x]);
+    let (got, want) = run_both_on(ctx(), Op::new(Argmax), &[x]);
     assert_eq!(want.as_u32(), &[1, 0]);
     assert_eq!(got.as_u32(), &[1, 0]);
 }
@@ -267,7 +271,7 @@ fn argmax_over_channels_ties_to_lower() {
 fn gather_columns_transposed() {
     let x = random_tensor(&[7, 17, 13, 5], 30);
     let idx = HostTensor::u32(&[6], vec![0, 1104, 3, 3, 1, 5000]); // 5000 is out of range -> 0
-    let (got, want) = run_both_on(ctx(), Op::GatherColumns, &[x.clone(), idx]);
+    let (got, want) = run_both_on(ctx(), Op::new(GatherColumns), &[x.clone(), idx]);
     assert_eq!(got, want);
     assert_eq!(got.shape, vec![6, 7]);
     assert_eq!(got.as_f32()[7], x.as_f32()[1104]);
@@ -278,10 +282,13 @@ fn gather_columns_transposed() {
 fn cast_f32_f16_round_trip() {
     for n in [17usize * 13 * 5, 64] {
         let x = scaled(&[n], 31, 100.0);
-        let (half, half_ref) =
-            run_both_on(ctx(), Op::Cast { to: DType::F16 }, std::slice::from_ref(&x));
+        let (half, half_ref) = run_both_on(
+            ctx(),
+            Op::new(Cast { to: DType::F16 }),
+            std::slice::from_ref(&x),
+        );
         assert_eq!(half, half_ref, "f32 -> f16 of {n} values");
-        let (back, back_ref) = run_both_on(ctx(), Op::Cast { to: DType::F32 }, &[half]);
+        let (back, back_ref) = run_both_on(ctx(), Op::new(Cast { to: DType::F32 }), &[half]);
         assert_eq!(back, back_ref);
         common::assert_close("f16 round trip", &back, &x, 0.0, 1e-3);
     }
@@ -317,12 +324,12 @@ fn pointwise_conv_as_gemm() {
             ins.push(random_tensor(&yshape, 43));
         }
         assert_eq!(
-            common::dispatches(common::plain_ctx(), Op::Conv(conv.clone()), &ins),
+            common::dispatches(common::plain_ctx(), Op::new(conv.clone()), &ins),
             1
         );
         common::check_variants(
             &format!("pointwise {ic}->{oc} {dims:?} relu={relu} residual={residual}"),
-            Op::Conv(conv),
+            Op::new(conv),
             &ins,
         );
     }
@@ -365,7 +372,7 @@ fn topk_breaks_exact_ties_by_the_lower_index() {
         want.truncate(k);
         let kth = s[*want.last().unwrap() as usize];
         let ties = s.iter().filter(|&&v| v == kth).count();
-        let (got, reference) = run_both_on(ctx(), Op::TopK(TopK { k }), &[scores]);
+        let (got, reference) = run_both_on(ctx(), Op::new(TopK { k }), &[scores]);
         assert_eq!(reference.as_u32(), &want[..], "reference, n {n} k {k}");
         assert_eq!(got.as_u32(), &want[..], "gpu, n {n} k {k}");
         println!("top-{k} of {n} with {levels} levels: {ties} scores tie with the K-th, equal");

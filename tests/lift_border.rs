@@ -142,7 +142,7 @@ fn border_voxels_get_the_reference_fov_decision_on_the_gpu() {
             HostTensor::f32(&[1, 3, hf, wf], random_values(3 * hf * wf, seed + 9)),
             HostTensor::f32(&[1, PROJ_STRIDE], proj),
         ];
-        let (got, want) = common::run_node_outputs(common::ctx(), Op::Lift(l.clone()), &inputs, 2);
+        let (got, want) = common::run_node_outputs(common::ctx(), Op::new(l.clone()), &inputs, 2);
         // The reference decides as the unfused evaluation does.
         for &v in &voxels {
             let vox = [v / (gy * gz), (v / gz) % gy, v % gz];

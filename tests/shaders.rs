@@ -70,11 +70,15 @@ fn a_broken_shader_names_its_file_and_line() {
                 .map(|(_, s)| s.to_string()),
         }
     };
-    let err = validate_with("broken.wgsl", &lookup, &[]).unwrap_err();
+    let err = validate_with("broken.wgsl", &lookup, &[])
+        .unwrap_err()
+        .to_string();
     println!("{err}");
     assert!(err.contains("shaders/broken.wgsl:3"), "{err}");
     assert!(err.contains("parse error"), "{err}");
-    let err = validate_with("bad_type.wgsl", &lookup, &[]).unwrap_err();
+    let err = validate_with("bad_type.wgsl", &lookup, &[])
+        .unwrap_err()
+        .to_string();
     println!("{err}");
     assert!(err.contains("shaders/bad_type.wgsl:3"), "{err}");
     assert!(err.contains("validation error"), "{err}");

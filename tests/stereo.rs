@@ -9,8 +9,10 @@ use std::sync::Arc;
 use sphere::backend::Backend;
 use sphere::data::calib::Calib;
 use sphere::data::image::{read_depth_png, read_rgb, RgbImage};
-use sphere::ops::stereo::{cost_words, Aggregate, StereoOp, INVALID_COST};
-use sphere::ops::Op;
+use sphere::ops::stereo::{
+    cost_words, Aggregate, Census, Cost, LrCheck, Median3, Texture, Wta, INVALID_COST,
+};
+use sphere::ops::{Op, OpKernel};
 use sphere::stereo::{d1_error, Disparity, SgmConfig, StereoGeometry, StereoMatcher};
 use sphere::{DType, GpuContext, HostTensor};
 
@@ -83,15 +85,16 @@ fn box_scene(width: usize, height: usize, bg: usize, fg: usize) -> (RgbImage, Rg
 /// output of both (for the aggregation only the sums: its carry rows are scratch).
 fn run_stage(
     ctx: &Arc<GpuContext>,
-    op: StereoOp,
+    op: impl Into<Op>,
     inputs: &[HostTensor],
 ) -> (Vec<HostTensor>, Vec<HostTensor>) {
-    let keep = if matches!(op, StereoOp::Aggregate(_)) {
+    let op = op.into();
+    let keep = if op.kind() == "sgm_aggregate" {
         1
     } else {
         usize::MAX
     };
-    common::run_node_outputs(ctx, Op::Stereo(op), inputs, keep)
+    common::run_node_outputs(ctx, op, inputs, keep)
 }
 
 fn assert_same(label: &str, got: &[HostTensor], want: &[HostTensor]) {
@@ -138,16 +141,14 @@ fn census_and_cost_match_the_references() {
     let (w, h) = (45, 29);
     let left = packed(w, h, 1);
     let right = packed(w, h, 11);
-    let (got, want) = run_stage(common::ctx(), StereoOp::Census, std::slice::from_ref(&left));
+    let (got, want) = run_stage(common::ctx(), Census, std::slice::from_ref(&left));
     assert_same("census 45x29", &got, &want);
     let cl = want[0].clone();
-    let cr = run_stage(common::ctx(), StereoOp::Census, &[right])
-        .1
-        .remove(0);
+    let cr = run_stage(common::ctx(), Census, &[right]).1.remove(0);
     for d in [21, 32, 5] {
         let (got, want) = run_stage(
             common::ctx(),
-            StereoOp::Cost { disparities: d },
+            Cost { disparities: d },
             &[cl.clone(), cr.clone()],
         );
         assert_same(&format!("cost D={d}"), &got, &want);
@@ -167,12 +168,12 @@ fn aggregation_matches_the_reference_for_4_and_8_paths() {
         (1300, 3, 192, 8),
     ] {
         let cost = random_costs(h, w, d, 5);
-        let op = StereoOp::Aggregate(Aggregate {
+        let op = Aggregate {
             disparities: d,
             p1: 7,
             p2: 90,
             paths,
-        });
+        };
         let (got, want) = run_stage(common::ctx(), op, &[cost]);
         assert_same(
             &format!("aggregate {h}x{w} D={d} {paths} paths"),
@@ -189,18 +190,18 @@ fn aggregation_in_row_bands_matches_the_whole_image() {
     let ctx = common::small_binding_ctx(16 << 10);
     let (h, w, d) = (29, 45, 21);
     for paths in [4, 8] {
-        let op = StereoOp::Aggregate(Aggregate {
+        let op = Aggregate {
             disparities: d,
             p1: 7,
             p2: 90,
             paths,
-        });
+        };
         let (got, want) = run_stage(&ctx, op, &[random_costs(h, w, d, 9)]);
         assert_same(&format!("aggregate in bands, {paths} paths"), &got, &want);
     }
     let (got, want) = run_stage(
         &ctx,
-        StereoOp::Wta {
+        Wta {
             disparities: d,
             uniqueness: 10,
         },
@@ -210,12 +211,12 @@ fn aggregation_in_row_bands_matches_the_whole_image() {
 }
 
 fn aggregate_reference(h: usize, w: usize, d: usize) -> HostTensor {
-    let op = StereoOp::Aggregate(Aggregate {
+    let op = Aggregate {
         disparities: d,
         p1: 7,
         p2: 90,
         paths: 4,
-    });
+    };
     op.cpu(&[&random_costs(h, w, d, 3)]).remove(0)
 }
 
@@ -226,7 +227,7 @@ fn wta_lr_check_and_median_match_the_references() {
     let mut rejected = Vec::new();
     let mut wta = Vec::new();
     for uniqueness in [0, 3] {
-        let op = StereoOp::Wta {
+        let op = Wta {
             disparities: d,
             uniqueness,
         };
@@ -241,7 +242,7 @@ fn wta_lr_check_and_median_match_the_references() {
     // The later stages take the GPU's own disparities, so each kernel is judged alone.
     let (got, want) = run_stage(
         common::ctx(),
-        StereoOp::LrCheck { max_diff: 1.0 },
+        LrCheck { max_diff: 1.0 },
         &[got[0].clone(), got[1].clone()],
     );
     assert_same("lr check", &got, &want);
@@ -265,7 +266,7 @@ fn wta_lr_check_and_median_match_the_references() {
     let img = HostTensor::u32(&[h, w], img);
     let (got, want) = run_stage(
         common::ctx(),
-        StereoOp::Texture { min_contrast: 8 },
+        Texture { min_contrast: 8 },
         &[img, got[0].clone()],
     );
     assert_same("texture", &got, &want);
@@ -273,7 +274,7 @@ fn wta_lr_check_and_median_match_the_references() {
         .filter(|i| i % w < w / 2 - 5 && want[0].as_f32()[*i] >= 0.0)
         .count();
     assert_eq!(flat_kept, 0, "the texture check kept flat pixels");
-    let (got, want) = run_stage(common::ctx(), StereoOp::Median3, &[got[0].clone()]);
+    let (got, want) = run_stage(common::ctx(), Median3, &[got[0].clone()]);
     assert_same("median3", &got, &want);
 }
 

@@ -5,7 +5,7 @@ use std::time::Instant;
 use clap::{Args, Subcommand};
 use sphere::graph::cpu::CpuExecutor;
 use sphere::ops::conv::Conv;
-use sphere::ops::Op;
+use sphere::ops::matmul::MatMul;
 use sphere::selfcheck::random_tensor;
 use sphere::{DType, Graph, HostTensor};
 
@@ -92,7 +92,7 @@ fn conv3d_case(c: usize, dims: [usize; 3]) -> anyhow::Result<Case> {
     let mut g = Graph::new();
     let x = g.input("x", &[c, dims[0], dims[1], dims[2]], DType::F32);
     let conv = Conv::new(random_tensor(&[c, c, 3, 3, 3], 1), Some(vec![0.1; c]), 1, 1).relu(true);
-    let y = g.add("conv3d", Op::Conv(conv), &[x])?;
+    let y = g.add("conv3d", conv, &[x])?;
     g.output(y);
     let voxels: usize = dims.iter().product();
     Ok(Case {
@@ -107,7 +107,7 @@ fn matmul_case(n: usize) -> anyhow::Result<Case> {
     let mut g = Graph::new();
     let a = g.input("a", &[n, n], DType::F32);
     let b = g.input("b", &[n, n], DType::F32);
-    let y = g.add("matmul", Op::MatMul, &[a, b])?;
+    let y = g.add("matmul", MatMul, &[a, b])?;
     g.output(y);
     Ok(Case {
         name: format!("matmul {n}x{n}x{n}"),

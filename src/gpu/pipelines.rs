@@ -6,11 +6,130 @@
 //! leaves a binding unused still takes the same bind group (auto-derived layouts would
 //! drop that binding). A file's f16-storage variants (`#dtype` bindings bound to f16
 //! tensors) are modules of their own.
+//!
+//! Every kernel's uniform parameters are a `#[repr(C)]` Pod struct on the Rust side
+//! (`ops::Launch::params`); getting a pipeline checks its size against the `Params`
+//! struct naga reflects for the shader's binding 0, so a field added on one side only
+//! is an error naming the kernel, not garbage read by the GPU.
 
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 
-use super::shaders;
+use thiserror::Error;
+
+use super::shaders::{self, ShaderError};
+
+/// A kernel that cannot be built.
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum PipelineError {
+    #[error(transparent)]
+    Shader(#[from] ShaderError),
+    #[error("shaders/{shader}: binding group {group} is not supported (use group 0)")]
+    BindGroup { shader: String, group: u32 },
+    #[error("shaders/{shader}: resource in address space {space} is not supported")]
+    AddressSpace { shader: String, space: String },
+    #[error("{shader}:{entry}: the shader has no uniform Params at binding 0")]
+    NoParams { shader: String, entry: String },
+    #[error(
+        "{shader}:{entry}: the kernel's parameters are {rust} bytes but its WGSL Params \
+         struct is {wgsl} bytes"
+    )]
+    ParamsSize {
+        shader: String,
+        entry: String,
+        rust: usize,
+        wgsl: u64,
+    },
+    #[error(
+        "{shader}:{entry}: the kernel's parameters fill {padded} bytes (whole 16-byte \
+         rows) but its binding-0 uniform declares {binding} bytes"
+    )]
+    ParamsBinding {
+        shader: String,
+        entry: String,
+        padded: u64,
+        binding: u64,
+    },
+}
+
+/// The size of a kernel's parameters as its shader declares them.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ParamsLayout {
+    /// Bytes of the `Params` struct: the type of the binding-0 uniform, or, for the
+    /// kernels that read their parameters as an array of words (see common.wgsl), the
+    /// struct named `Params` they unpack them into.
+    pub struct_bytes: u64,
+    /// Bytes the binding-0 uniform declares.
+    pub binding_bytes: u64,
+}
+
+/// The [`ParamsLayout`] of a validated module, `None` without a binding-0 uniform.
+pub fn params_layout(module: &naga::Module) -> Option<ParamsLayout> {
+    let ctx = module.to_ctx();
+    let (_, var) = module.global_variables.iter().find(|(_, v)| {
+        v.space == naga::AddressSpace::Uniform
+            && v.binding
+                .as_ref()
+                .is_some_and(|b| b.group == 0 && b.binding == 0)
+    })?;
+    let ty = &module.types[var.ty];
+    let binding_bytes = ty.inner.size(ctx) as u64;
+    let struct_bytes = match ty.inner {
+        naga::TypeInner::Struct { span, .. } => span as u64,
+        _ => module
+            .types
+            .iter()
+            .find(|(_, t)| t.name.as_deref() == Some("Params"))
+            .map_or(binding_bytes, |(_, t)| t.inner.size(ctx) as u64),
+    };
+    Some(ParamsLayout {
+        struct_bytes,
+        binding_bytes,
+    })
+}
+
+/// Checks parameters of `bytes` bytes (the Rust struct, unpadded) for `entry` of
+/// `shader` against the shader's `layout`: they must be the size of its `Params`
+/// struct, and the uniform buffer the executor uploads — the bytes padded to whole
+/// 16-byte rows, the granularity of uniform bindings — must cover the binding.
+pub fn check_params(
+    shader: &str,
+    entry: &str,
+    layout: Option<ParamsLayout>,
+    bytes: usize,
+) -> Result<(), PipelineError> {
+    let Some(layout) = layout else {
+        return Err(PipelineError::NoParams {
+            shader: shader.to_string(),
+            entry: entry.to_string(),
+        });
+    };
+    if bytes as u64 != layout.struct_bytes {
+        return Err(PipelineError::ParamsSize {
+            shader: shader.to_string(),
+            entry: entry.to_string(),
+            rust: bytes,
+            wgsl: layout.struct_bytes,
+        });
+    }
+    let padded = (bytes as u64).div_ceil(16).max(1) * 16;
+    if padded < layout.binding_bytes {
+        return Err(PipelineError::ParamsBinding {
+            shader: shader.to_string(),
+            entry: entry.to_string(),
+            padded,
+            binding: layout.binding_bytes,
+        });
+    }
+    Ok(())
+}
+
+/// [`check_params`] against the shader file itself (its f32 variant; the f16 ones
+/// declare the same parameters), without a device.
+pub fn check_kernel_params(shader: &str, entry: &str, bytes: usize) -> Result<(), PipelineError> {
+    let module = shaders::validate(shader)?;
+    check_params(shader, entry, params_layout(&module), bytes)
+}
 
 type Key = (String, String, Vec<(String, u64)>, Vec<u32>);
 
@@ -24,6 +143,8 @@ pub struct Kernel {
     pub layout: Arc<wgpu::BindGroupLayout>,
     /// The binding numbers that are uniform buffers (their size limit differs).
     pub uniform_bindings: Arc<Vec<u32>>,
+    /// The shader's declared parameters.
+    pub params: Option<ParamsLayout>,
 }
 
 struct Module {
@@ -31,6 +152,7 @@ struct Module {
     bind_layout: Arc<wgpu::BindGroupLayout>,
     pipeline_layout: wgpu::PipelineLayout,
     uniform_bindings: Arc<Vec<u32>>,
+    params: Option<ParamsLayout>,
 }
 
 /// A cache of shader modules and compute pipelines.
@@ -41,17 +163,20 @@ pub struct PipelineCache {
 }
 
 /// Bind group layout entries of a module's group-0 resources.
-fn layout_entries(module: &naga::Module) -> Result<Vec<wgpu::BindGroupLayoutEntry>, String> {
+fn layout_entries(
+    shader: &str,
+    module: &naga::Module,
+) -> Result<Vec<wgpu::BindGroupLayoutEntry>, PipelineError> {
     let mut entries = Vec::new();
     for (_, var) in module.global_variables.iter() {
         let Some(binding) = &var.binding else {
             continue;
         };
         if binding.group != 0 {
-            return Err(format!(
-                "binding group {} is not supported (use group 0)",
-                binding.group
-            ));
+            return Err(PipelineError::BindGroup {
+                shader: shader.to_string(),
+                group: binding.group,
+            });
         }
         let ty = match var.space {
             naga::AddressSpace::Uniform => wgpu::BufferBindingType::Uniform,
@@ -59,9 +184,10 @@ fn layout_entries(module: &naga::Module) -> Result<Vec<wgpu::BindGroupLayoutEntr
                 read_only: !access.contains(naga::StorageAccess::STORE),
             },
             other => {
-                return Err(format!(
-                    "resource in address space {other:?} is not supported"
-                ))
+                return Err(PipelineError::AddressSpace {
+                    shader: shader.to_string(),
+                    space: format!("{other:?}"),
+                })
             }
         };
         entries.push(wgpu::BindGroupLayoutEntry {
@@ -81,7 +207,8 @@ fn layout_entries(module: &naga::Module) -> Result<Vec<wgpu::BindGroupLayoutEntr
 
 impl PipelineCache {
     /// The kernel for `entry` of `shader` with `constants`, its `#dtype` bindings in
-    /// `half` (sorted) f16, compiling it on first use.
+    /// `half` (sorted) f16, compiling it on first use; `params` is the byte size of the
+    /// parameters it will be given ([`check_params`]).
     pub fn get(
         &self,
         device: &wgpu::Device,
@@ -89,7 +216,8 @@ impl PipelineCache {
         entry: &str,
         constants: &[(&str, f64)],
         half: &[u32],
-    ) -> Result<Kernel, String> {
+        params: usize,
+    ) -> Result<Kernel, PipelineError> {
         let key: Key = (
             shader.to_string(),
             entry.to_string(),
@@ -100,9 +228,11 @@ impl PipelineCache {
             half.to_vec(),
         );
         if let Some(k) = self.pipelines.lock().expect("cache lock").get(&key) {
+            check_params(shader, entry, k.params, params)?;
             return Ok(k.clone());
         }
         let module = self.module(device, shader, half)?;
+        check_params(shader, entry, module.params, params)?;
         let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
             label: Some(&format!("{shader}:{entry}")),
             layout: Some(&module.pipeline_layout),
@@ -118,6 +248,7 @@ impl PipelineCache {
             pipeline: Arc::new(pipeline),
             layout: module.bind_layout.clone(),
             uniform_bindings: module.uniform_bindings.clone(),
+            params: module.params,
         };
         self.pipelines
             .lock()
@@ -131,14 +262,14 @@ impl PipelineCache {
         device: &wgpu::Device,
         shader: &str,
         half: &[u32],
-    ) -> Result<Arc<Module>, String> {
+    ) -> Result<Arc<Module>, PipelineError> {
         let key: ModuleKey = (shader.to_string(), half.to_vec());
         if let Some(m) = self.modules.lock().expect("cache lock").get(&key) {
             return Ok(m.clone());
         }
         let code = shaders::expand_variant(shader, half)?.code;
         let parsed = shaders::validate_variant(shader, half)?;
-        let entries = layout_entries(&parsed).map_err(|e| format!("shaders/{shader}: {e}"))?;
+        let entries = layout_entries(shader, &parsed)?;
         let bind_layout = Arc::new(device.create_bind_group_layout(
             &wgpu::BindGroupLayoutDescriptor {
                 label: Some(shader),
@@ -165,6 +296,7 @@ impl PipelineCache {
             .collect();
         let module = Arc::new(Module {
             uniform_bindings: Arc::new(uniform_bindings),
+            params: params_layout(&parsed),
             module: device.create_shader_module(wgpu::ShaderModuleDescriptor {
                 label: Some(shader),
                 source: wgpu::ShaderSource::Wgsl(code.into()),

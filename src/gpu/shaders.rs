@@ -9,95 +9,35 @@
 
 use std::collections::HashSet;
 
-/// Every shader file, by name. A test checks this list against the directory.
-pub const SOURCES: &[(&str, &str)] = &[
-    ("common.wgsl", include_str!("../../shaders/common.wgsl")),
-    (
-        "trilinear.wgsl",
-        include_str!("../../shaders/trilinear.wgsl"),
-    ),
-    ("unary.wgsl", include_str!("../../shaders/unary.wgsl")),
-    ("binary.wgsl", include_str!("../../shaders/binary.wgsl")),
-    ("affine.wgsl", include_str!("../../shaders/affine.wgsl")),
-    ("matmul.wgsl", include_str!("../../shaders/matmul.wgsl")),
-    (
-        "matmul_vec4.wgsl",
-        include_str!("../../shaders/matmul_vec4.wgsl"),
-    ),
-    ("conv.wgsl", include_str!("../../shaders/conv.wgsl")),
-    (
-        "conv_tiled.wgsl",
-        include_str!("../../shaders/conv_tiled.wgsl"),
-    ),
-    (
-        "pointwise.wgsl",
-        include_str!("../../shaders/pointwise.wgsl"),
-    ),
-    (
-        "maxpool2d.wgsl",
-        include_str!("../../shaders/maxpool2d.wgsl"),
-    ),
-    ("max_axis.wgsl", include_str!("../../shaders/max_axis.wgsl")),
-    (
-        "upsample3d.wgsl",
-        include_str!("../../shaders/upsample3d.wgsl"),
-    ),
-    (
-        "layernorm.wgsl",
-        include_str!("../../shaders/layernorm.wgsl"),
-    ),
-    ("softmax.wgsl", include_str!("../../shaders/softmax.wgsl")),
-    ("argmax.wgsl", include_str!("../../shaders/argmax.wgsl")),
-    ("gather.wgsl", include_str!("../../shaders/gather.wgsl")),
-    ("cast.wgsl", include_str!("../../shaders/cast.wgsl")),
-    ("image.wgsl", include_str!("../../shaders/image.wgsl")),
-    ("lift.wgsl", include_str!("../../shaders/lift.wgsl")),
-    ("tpv.wgsl", include_str!("../../shaders/tpv.wgsl")),
-    ("topk.wgsl", include_str!("../../shaders/topk.wgsl")),
-    ("gaussian.wgsl", include_str!("../../shaders/gaussian.wgsl")),
-    ("head.wgsl", include_str!("../../shaders/head.wgsl")),
-    ("head_bin.wgsl", include_str!("../../shaders/head_bin.wgsl")),
-    (
-        "head_params.wgsl",
-        include_str!("../../shaders/head_params.wgsl"),
-    ),
-    (
-        "render_mesh.wgsl",
-        include_str!("../../shaders/render_mesh.wgsl"),
-    ),
-    (
-        "stereo_common.wgsl",
-        include_str!("../../shaders/stereo_common.wgsl"),
-    ),
-    (
-        "stereo_census.wgsl",
-        include_str!("../../shaders/stereo_census.wgsl"),
-    ),
-    (
-        "stereo_cost.wgsl",
-        include_str!("../../shaders/stereo_cost.wgsl"),
-    ),
-    (
-        "stereo_aggregate.wgsl",
-        include_str!("../../shaders/stereo_aggregate.wgsl"),
-    ),
-    (
-        "stereo_wta.wgsl",
-        include_str!("../../shaders/stereo_wta.wgsl"),
-    ),
-    (
-        "stereo_lrcheck.wgsl",
-        include_str!("../../shaders/stereo_lrcheck.wgsl"),
-    ),
-    (
-        "stereo_texture.wgsl",
-        include_str!("../../shaders/stereo_texture.wgsl"),
-    ),
-    (
-        "stereo_median.wgsl",
-        include_str!("../../shaders/stereo_median.wgsl"),
-    ),
-];
+use thiserror::Error;
+
+/// A shader that cannot be expanded or does not validate; the messages name the file
+/// and line.
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum ShaderError {
+    #[error("unknown shader {0:?}")]
+    Unknown(String),
+    /// An error inside a file included at `shaders/{file}:{line}`.
+    #[error("shaders/{file}:{line}: {source}")]
+    Include {
+        file: String,
+        line: usize,
+        source: Box<ShaderError>,
+    },
+    #[error("shaders/{file}:{line}: #dtype wants an alias and a binding number, got {text:?}")]
+    Dtype {
+        file: String,
+        line: usize,
+        text: String,
+    },
+    #[error("{location}: parse error: {message}")]
+    Parse { location: String, message: String },
+    #[error("{location}: validation error: {message}")]
+    Validation { location: String, message: String },
+}
+
+/// Every shader file in shaders/, by name (listed by build.rs).
+pub const SOURCES: &[(&str, &str)] = include!(concat!(env!("OUT_DIR"), "/shader_sources.rs"));
 
 /// A shader with its includes expanded, and where each of its lines came from.
 pub struct Expanded {
@@ -132,37 +72,35 @@ fn embedded(name: &str) -> Option<String> {
 
 /// Expands `#include "x.wgsl"` lines (each file included at most once), every
 /// `#dtype` alias f32.
-pub fn expand(name: &str) -> Result<Expanded, String> {
+pub fn expand(name: &str) -> Result<Expanded, ShaderError> {
     expand_with(name, &embedded, &[])
 }
 
 /// The variant of a shader whose `#dtype` aliases of the bindings in `half` are f16.
-pub fn expand_variant(name: &str, half: &[u32]) -> Result<Expanded, String> {
+pub fn expand_variant(name: &str, half: &[u32]) -> Result<Expanded, ShaderError> {
     expand_with(name, &embedded, half)
 }
 
 /// The bindings whose element type a shader leaves to the bound tensor (`#dtype`).
-pub fn dtype_bindings(name: &str) -> Result<Vec<u32>, String> {
+pub fn dtype_bindings(name: &str) -> Result<Vec<u32>, ShaderError> {
     Ok(expand(name)?.dtype_bindings)
 }
 
 /// `XT 1` -> ("XT", 1).
-fn parse_dtype(rest: &str) -> Result<(&str, u32), String> {
+fn parse_dtype(rest: &str) -> Option<(&str, u32)> {
     let mut words = rest.split_whitespace();
     match (
         words.next(),
         words.next().and_then(|b| b.parse().ok()),
         words.next(),
     ) {
-        (Some(alias), Some(binding), None) => Ok((alias, binding)),
-        _ => Err(format!(
-            "#dtype wants an alias and a binding number, got {rest:?}"
-        )),
+        (Some(alias), Some(binding), None) => Some((alias, binding)),
+        _ => None,
     }
 }
 
 /// Like [`expand_variant`], reading files through `lookup` (tests feed broken shaders).
-pub fn expand_with(name: &str, lookup: Lookup, half: &[u32]) -> Result<Expanded, String> {
+pub fn expand_with(name: &str, lookup: Lookup, half: &[u32]) -> Result<Expanded, ShaderError> {
     let mut out = Expanded {
         code: String::new(),
         origin: Vec::new(),
@@ -183,19 +121,25 @@ fn expand_into(
     half: &[u32],
     out: &mut Expanded,
     seen: &mut HashSet<String>,
-) -> Result<(), String> {
+) -> Result<(), ShaderError> {
     if !seen.insert(name.to_string()) {
         return Ok(());
     }
-    let src = lookup(name).ok_or_else(|| format!("unknown shader {name:?}"))?;
+    let src = lookup(name).ok_or_else(|| ShaderError::Unknown(name.to_string()))?;
     for (i, line) in src.lines().enumerate() {
         if let Some(rest) = line.trim().strip_prefix("#include") {
             let inc = rest.trim().trim_matches('"');
-            expand_into(inc, lookup, half, out, seen)
-                .map_err(|e| format!("shaders/{name}:{}: {e}", i + 1))?;
+            expand_into(inc, lookup, half, out, seen).map_err(|e| ShaderError::Include {
+                file: name.to_string(),
+                line: i + 1,
+                source: Box::new(e),
+            })?;
         } else if let Some(rest) = line.trim().strip_prefix("#dtype") {
-            let (alias, binding) =
-                parse_dtype(rest).map_err(|e| format!("shaders/{name}:{}: {e}", i + 1))?;
+            let (alias, binding) = parse_dtype(rest).ok_or_else(|| ShaderError::Dtype {
+                file: name.to_string(),
+                line: i + 1,
+                text: rest.to_string(),
+            })?;
             let ty = if half.contains(&binding) {
                 "f16"
             } else {
@@ -214,24 +158,31 @@ fn expand_into(
 }
 
 /// Parses and validates a shader with naga; the error names the file and line.
-pub fn validate(name: &str) -> Result<naga::Module, String> {
+pub fn validate(name: &str) -> Result<naga::Module, ShaderError> {
     validate_with(name, &embedded, &[])
 }
 
 /// Validates a variant ([`expand_variant`]).
-pub fn validate_variant(name: &str, half: &[u32]) -> Result<naga::Module, String> {
+pub fn validate_variant(name: &str, half: &[u32]) -> Result<naga::Module, ShaderError> {
     validate_with(name, &embedded, half)
 }
 
 /// Like [`validate_variant`], reading files through `lookup`.
-pub fn validate_with(name: &str, lookup: Lookup, half: &[u32]) -> Result<naga::Module, String> {
+pub fn validate_with(
+    name: &str,
+    lookup: Lookup,
+    half: &[u32],
+) -> Result<naga::Module, ShaderError> {
     let exp = expand_with(name, lookup, half)?;
     let module = naga::front::wgsl::parse_str(&exp.code).map_err(|e| {
         let line = e
             .location(&exp.code)
             .map(|l| l.line_number as usize)
             .unwrap_or(0);
-        format!("{}: parse error: {}", exp.locate(line), e.message())
+        ShaderError::Parse {
+            location: exp.locate(line),
+            message: e.message().to_string(),
+        }
     })?;
     let mut validator = naga::valid::Validator::new(
         naga::valid::ValidationFlags::all(),
@@ -243,11 +194,10 @@ pub fn validate_with(name: &str, lookup: Lookup, half: &[u32]) -> Result<naga::M
             .next()
             .map(|(span, _)| span.location(&exp.code).line_number as usize)
             .unwrap_or(0);
-        format!(
-            "{}: validation error: {}",
-            exp.locate(line),
-            e.emit_to_string(&exp.code)
-        )
+        ShaderError::Validation {
+            location: exp.locate(line),
+            message: e.emit_to_string(&exp.code),
+        }
     })?;
     Ok(module)
 }

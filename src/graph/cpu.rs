@@ -6,7 +6,6 @@ use std::time::Instant;
 use super::profile::{NodeTime, Profile};
 use super::{Graph, GraphError, ValueId, ValueKind};
 use crate::ops::cast::cast_cpu;
-use crate::ops::Op;
 use crate::tensor::{DType, HostTensor};
 
 pub struct CpuExecutor {
@@ -109,13 +108,12 @@ impl CpuExecutor {
     /// the widened inputs, and an f16 output is rounded once, as the kernels store it.
     fn run_node(&self, n: usize, live: &HashMap<ValueId, HostTensor>) -> Vec<HostTensor> {
         let node = &self.graph.nodes[n];
-        let casts = matches!(node.op, Op::Cast { .. });
         let widened: Vec<Option<HostTensor>> = node
             .inputs
             .iter()
             .map(|v| {
                 let t = &live[v];
-                (!casts && t.dtype() == DType::F16).then(|| cast_cpu(t, DType::F32))
+                (t.dtype() == DType::F16).then(|| cast_cpu(t, DType::F32))
             })
             .collect();
         let ins: Vec<&HostTensor> = node

@@ -11,7 +11,7 @@ use super::planner::{self, MemoryPlan};
 use super::profile::{NodeTime, Profile};
 use super::{Graph, GraphError, ValueId, ValueKind};
 use crate::gpu::{shaders, GpuContext, GpuError};
-use crate::ops::launch::{split_rows, Bind, Launch, TensorDesc, WORKGROUP_SIZE};
+use crate::ops::launch::{split_rows, uniform_bytes, Bind, Launch, TensorDesc, WORKGROUP_SIZE};
 use crate::ops::OpError;
 use crate::tensor::{DType, HostTensor};
 
@@ -84,7 +84,7 @@ fn half_bindings(
         }
     }
     if !half.is_empty() {
-        let generic = shaders::dtype_bindings(l.shader)?;
+        let generic = shaders::dtype_bindings(l.shader).map_err(|e| e.to_string())?;
         if let Some(b) = half.iter().find(|b| !generic.contains(b)) {
             return Err(format!(
                 "{}: binding {b} holds an f16 tensor but the kernel reads it as f32",
@@ -246,11 +246,18 @@ impl GpuExecutor {
                 }
                 let kernel = ctx
                     .pipelines
-                    .get(device, l.shader, l.entry, &l.constants, &half)
-                    .map_err(|e| op_error(&graph, n, e))?;
+                    .get(
+                        device,
+                        l.shader,
+                        l.entry,
+                        &l.constants,
+                        &half,
+                        l.params.len(),
+                    )
+                    .map_err(|e| op_error(&graph, n, e.to_string()))?;
                 let uniform = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
                     label: Some("params"),
-                    contents: &l.params,
+                    contents: &uniform_bytes(&l.params),
                     usage: wgpu::BufferUsages::UNIFORM,
                 });
                 let mut resources: Vec<(Loc, u64)> = Vec::new();

@@ -121,9 +121,10 @@ impl Graph {
     pub fn node(
         &mut self,
         name: &str,
-        op: Op,
+        op: impl Into<Op>,
         inputs: &[ValueId],
     ) -> Result<Vec<ValueId>, GraphError> {
+        let op = op.into();
         for v in inputs {
             if v.0 >= self.values.len() {
                 return Err(GraphError::UnknownValue(v.0));
@@ -160,7 +161,12 @@ impl Graph {
     }
 
     /// Adds a single-output node.
-    pub fn add(&mut self, name: &str, op: Op, inputs: &[ValueId]) -> Result<ValueId, GraphError> {
+    pub fn add(
+        &mut self,
+        name: &str,
+        op: impl Into<Op>,
+        inputs: &[ValueId],
+    ) -> Result<ValueId, GraphError> {
         Ok(self.node(name, op, inputs)?[0])
     }
 

@@ -6,6 +6,7 @@ use std::sync::Arc;
 
 use super::weights::Weights;
 use crate::graph::{Graph, GraphError, ValueId};
+use crate::ops::cast::Cast;
 use crate::ops::conv::Conv;
 use crate::ops::matmul::Linear;
 use crate::ops::Op;
@@ -51,7 +52,12 @@ impl<'a> Builder<'a> {
     }
 
     /// Adds a node of one output (see [`Builder::node`]).
-    pub fn add(&mut self, name: &str, op: Op, inputs: &[ValueId]) -> Result<ValueId, GraphError> {
+    pub fn add(
+        &mut self,
+        name: &str,
+        op: impl Into<Op>,
+        inputs: &[ValueId],
+    ) -> Result<ValueId, GraphError> {
         Ok(self.node(name, op, inputs)?[0])
     }
 
@@ -60,9 +66,10 @@ impl<'a> Builder<'a> {
     pub fn node(
         &mut self,
         name: &str,
-        op: Op,
+        op: impl Into<Op>,
         inputs: &[ValueId],
     ) -> Result<Vec<ValueId>, GraphError> {
+        let op = op.into();
         let mut ins = Vec::with_capacity(inputs.len());
         for (i, &v) in inputs.iter().enumerate() {
             let half = self.g.value(v).dtype == DType::F16;
@@ -80,7 +87,7 @@ impl<'a> Builder<'a> {
             return Ok(w);
         }
         let name = format!("{}.f32", self.g.value(v).name);
-        let w = self.g.add(&name, Op::Cast { to: DType::F32 }, &[v])?;
+        let w = self.g.add(&name, Cast { to: DType::F32 }, &[v])?;
         self.widened.insert(v, w);
         Ok(w)
     }
@@ -88,7 +95,7 @@ impl<'a> Builder<'a> {
     /// A convolution node, its output stored in the builder's dtype.
     pub fn conv(&mut self, name: &str, conv: Conv, ins: &[ValueId]) -> Result<ValueId, GraphError> {
         let conv = conv.storing(self.storage);
-        self.add(name, Op::Conv(conv), ins)
+        self.add(name, conv, ins)
     }
 
     /// Records a stage value under its SPEC name.
@@ -149,6 +156,6 @@ impl<'a> Builder<'a> {
             bias: Some(self.w.values(&format!("{name}.bias"))),
             relu,
         };
-        self.add(name, Op::Linear(op), &[x])
+        self.add(name, op, &[x])
     }
 }

@@ -6,7 +6,6 @@ use super::config::Config;
 use crate::graph::{GraphError, ValueId};
 use crate::ops::image::ImageNormalize;
 use crate::ops::pool::MaxPool2d;
-use crate::ops::Op;
 
 /// `pixels [H, W]` (packed RGB, already the config's crop) -> `F_img [C, Hf, Wf]`.
 pub fn encoder(b: &mut Builder, cfg: &Config, pixels: ValueId) -> Result<ValueId, GraphError> {
@@ -14,14 +13,14 @@ pub fn encoder(b: &mut Builder, cfg: &Config, pixels: ValueId) -> Result<ValueId
         height: cfg.image_height,
         width: cfg.image_width,
     };
-    let x = b.add("image.normalize", Op::ImageNormalize(norm), &[pixels])?;
+    let x = b.add("image.normalize", norm, &[pixels])?;
     let x = b.conv_bn("image.stem.conv", "image.stem.bn", x, 2, 3, RELU)?;
     let pool = MaxPool2d {
         kernel: 3,
         stride: 2,
         padding: 1,
     };
-    let mut x = b.add("image.stem.pool", Op::MaxPool2d(pool), &[x])?;
+    let mut x = b.add("image.stem.pool", pool, &[x])?;
     for (layer, &blocks) in cfg.backbone_blocks.iter().enumerate() {
         for block in 0..blocks {
             let stride = if layer > 0 && block == 0 { 2 } else { 1 };

@@ -6,7 +6,7 @@ use super::config::{Config, IMAGE_STRIDE, ORIGIN};
 use crate::graph::{GraphError, ValueId};
 use crate::ops::conv::Conv;
 use crate::ops::lift::Lift;
-use crate::ops::Op;
+
 use crate::tensor::HostTensor;
 
 /// `features [T, C, Hf, Wf]`, `projections [T, 16]` -> `(F_lift [C, X, Y, Z], fov_mask)`.
@@ -23,7 +23,7 @@ pub fn lift(
         image: [cfg.image_height, cfg.image_width],
         stride: IMAGE_STRIDE,
     };
-    let out = b.node("lift", Op::Lift(op), &[features, projections])?;
+    let out = b.node("lift", op, &[features, projections])?;
     Ok((b.stage("F_lift", out[0]), b.stage("fov_mask", out[1])))
 }
 

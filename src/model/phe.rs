@@ -8,7 +8,6 @@ use super::build::Builder;
 use super::config::Config;
 use crate::graph::{GraphError, ValueId};
 use crate::ops::head::HeadSplat;
-use crate::ops::Op;
 
 /// LayerNorm epsilon of the head (PyTorch's default; tools/README.md convention 11).
 pub const HEAD_LN_EPS: f32 = 1e-5;
@@ -37,7 +36,7 @@ pub fn head(
         with_gaussians,
         keep_logits,
     };
-    let out = b.node("head", Op::HeadSplat(op), &[f_fused, gaussians, f_exp])?;
+    let out = b.node("head", op, &[f_fused, gaussians, f_exp])?;
     if keep_logits {
         b.stage("V_voxel", out[2]);
         b.stage("V_gauss", out[3]);

@@ -4,8 +4,9 @@
 use super::build::{Builder, LINEAR, RELU};
 use super::config::{Config, Similarity};
 use crate::graph::{GraphError, ValueId};
+use crate::ops::pool::MaxAxis;
+use crate::ops::reduce::Softmax;
 use crate::ops::tpv::TpvFuse;
-use crate::ops::Op;
 
 /// Returns `(F_fused, M_sim)`.
 pub fn tpv_branch(
@@ -22,7 +23,7 @@ pub fn tpv_branch(
         ("yz", 1, "Pool_YZ", "F_YZ"),
         ("zx", 2, "Pool_ZX", "F_ZX"),
     ] {
-        let pooled = b.add(&format!("tpv.{name}.pool"), Op::MaxAxis { axis }, &[f3d])?;
+        let pooled = b.add(&format!("tpv.{name}.pool"), MaxAxis { axis }, &[f3d])?;
         let pooled = b.stage(pool_name, pooled);
         let h = b.conv_bn(
             &format!("tpv.{name}.conv1"),
@@ -43,14 +44,14 @@ pub fn tpv_branch(
         planes.push(b.stage(out_name, h));
     }
     let logits = b.conv_bias("tpv.weight", f_voxel, 0, LINEAR)?;
-    let w = b.add("tpv.softmax", Op::Softmax, &[logits])?;
+    let w = b.add("tpv.softmax", Softmax, &[logits])?;
     let w = b.stage("w", w);
     let op = TpvFuse {
         cosine: cfg.similarity == Similarity::Cosine,
     };
     let out = b.node(
         "tpv.fuse",
-        Op::TpvFuse(op),
+        op,
         &[w, planes[0], planes[1], planes[2], f_voxel],
     )?;
     b.stage("F_tpv", out[0]);

@@ -3,7 +3,7 @@
 
 use super::build::{Builder, Post, LINEAR, RELU};
 use crate::graph::{GraphError, ValueId};
-use crate::ops::Op;
+use crate::ops::upsample::Upsample3d;
 
 /// Residual basic block: conv3 (stride s), 3x3x3 conv + BN, add shortcut, ReLU.
 fn block(b: &mut Builder, p: &str, x: ValueId, stride: usize) -> Result<ValueId, GraphError> {
@@ -43,7 +43,7 @@ pub fn voxel_branch(b: &mut Builder, f3d: ValueId) -> Result<ValueId, GraphError
     let d2 = block(b, "voxel.down2", d1, 2)?;
     let d2 = b.stage("D2", d2);
     let t2 = b.conv_bias("voxel.lateral2", d2, 0, LINEAR)?;
-    let up2 = b.add("voxel.up2", Op::Upsample3d { factor: 2 }, &[t2])?;
+    let up2 = b.add("voxel.up2", Upsample3d { factor: 2 }, &[t2])?;
     let t1 = b.conv_bias(
         "voxel.lateral1",
         d1,
@@ -53,7 +53,7 @@ pub fn voxel_branch(b: &mut Builder, f3d: ValueId) -> Result<ValueId, GraphError
             residual: Some(up2),
         },
     )?;
-    let up1 = b.add("voxel.up1", Op::Upsample3d { factor: 2 }, &[t1])?;
+    let up1 = b.add("voxel.up1", Upsample3d { factor: 2 }, &[t1])?;
     let t0 = b.conv_bias(
         "voxel.lateral0",
         bb,

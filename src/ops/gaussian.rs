@@ -5,9 +5,12 @@
 //! Output rows are `[mean(3), scale(3), rotation(4), opacity(1)]`, the layout the
 //! splatting kernel reads.
 
-use super::launch::{Bind, Launch};
+use bytemuck::{Pod, Zeroable};
+
+use super::contract::{InputDtype, InputMeta, OpKernel, OutputMeta};
+use super::launch::{DeviceCaps, Launch, TensorDesc};
 use super::{op_err, OpError};
-use crate::tensor::HostTensor;
+use crate::tensor::{DType, HostTensor};
 
 /// Values per Gaussian, in MLP_GS output order and in the parameter rows.
 pub const GAUSSIAN_LEN: usize = 11;
@@ -16,6 +19,16 @@ pub const GAUSSIAN_LEN: usize = 11;
 pub struct GaussianParams {
     pub grid: [usize; 3],
     pub scale_max: f32,
+}
+
+/// The uniform of gaussian.wgsl.
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct Params {
+    k: u32,
+    gy: u32,
+    gz: u32,
+    scale_max: f32,
 }
 
 /// tanh that saturates instead of overflowing (as in shaders/gaussian.wgsl).
@@ -28,17 +41,31 @@ fn sigmoid(v: f32) -> f32 {
     1.0 / (1.0 + (-v).exp())
 }
 
-impl GaussianParams {
-    pub fn shape(&self, raw: &[usize], anchors: &[usize]) -> Result<Vec<usize>, OpError> {
+impl OpKernel for GaussianParams {
+    fn name(&self) -> &'static str {
+        "gaussians"
+    }
+    fn arity(&self) -> usize {
+        2
+    }
+    fn input_dtype(&self, i: usize) -> InputDtype {
+        [InputDtype::F32, InputDtype::Own][i]
+    }
+    fn infer(&self, ins: &[InputMeta]) -> Result<Vec<OutputMeta>, OpError> {
+        if ins[1].1 != DType::U32 {
+            return op_err("gaussian params take u32 anchor indices");
+        }
+        let (raw, anchors) = (ins[0].0, ins[1].0);
         if raw.len() != 2 || raw[1] != GAUSSIAN_LEN || anchors != [raw[0]] {
             return op_err(format!(
                 "gaussian params take [K, 11] and [K], got {raw:?} and {anchors:?}"
             ));
         }
-        Ok(vec![raw[0], GAUSSIAN_LEN])
+        Ok(vec![(vec![raw[0], GAUSSIAN_LEN], DType::F32)])
     }
 
-    pub fn cpu(&self, raw: &HostTensor, anchors: &HostTensor) -> HostTensor {
+    fn cpu(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
+        let (raw, anchors) = (ins[0], ins[1]);
         let [_, gy, gz] = self.grid;
         let (g, idx) = (raw.as_f32(), anchors.as_u32());
         let mut out = Vec::with_capacity(g.len());
@@ -63,19 +90,26 @@ impl GaussianParams {
             out.extend(q.iter().map(|v| v / norm));
             out.push(sigmoid(r[10]));
         }
-        HostTensor::f32(&raw.shape, out)
+        vec![HostTensor::f32(&raw.shape, out)]
     }
 
-    pub fn launch(&self, k: usize) -> Launch {
+    fn launches(
+        &self,
+        ins: &[TensorDesc],
+        _: &[TensorDesc],
+        _: DeviceCaps,
+    ) -> Result<Vec<Launch>, OpError> {
         let [_, gy, gz] = self.grid;
-        Launch::new(
-            "gaussian.wgsl",
-            "main",
-            &[k as u32, gy as u32, gz as u32, self.scale_max.to_bits()],
-        )
-        .bind(Bind::Input { input: 0, part: 0 })
-        .bind(Bind::Input { input: 1, part: 0 })
-        .bind(Bind::Output { output: 0, part: 0 })
-        .threads(k as u64)
+        let k = ins[0].shape[0];
+        let params = Params {
+            k: k as u32,
+            gy: gy as u32,
+            gz: gz as u32,
+            scale_max: self.scale_max,
+        };
+        Ok(vec![Launch::new("gaussian.wgsl", "main", &params)
+            .inputs(0..2)
+            .outputs(0..1)
+            .threads(k as u64)])
     }
 }

@@ -12,9 +12,15 @@
 
 use std::sync::Arc;
 
+use bytemuck::{Pod, Zeroable};
+
+use super::contract::{InputDtype, InputMeta, OpKernel, OutputMeta};
 use super::gaussian::GAUSSIAN_LEN;
-use super::launch::{const_f32, Bind, Launch, UNIFORM_ARRAY_FLOATS};
-use super::upsample::source;
+use super::launch::{
+    const_f32, unused, Bind, DeviceCaps, Launch, TensorDesc, UNIFORM_ARRAY_FLOATS,
+};
+use super::sh::{rotation, sh_basis};
+use super::upsample::{blend, source};
 use super::{op_err, OpError};
 use crate::tensor::{DType, HostTensor};
 
@@ -28,78 +34,6 @@ pub const MAX_CLASSES: usize = 32;
 /// count and up to K Gaussian indices.
 fn bins_len(tiles: [usize; 3], k: usize) -> usize {
     k * 16 + tiles[0] * tiles[1] * tiles[2] * (k + 1)
-}
-
-pub const SH_C0: f32 = 0.282_094_8;
-pub const SH_C1: f32 = 0.488_602_5;
-pub const SH_C2: [f32; 5] = [
-    1.092_548_5,
-    -1.092_548_5,
-    0.315_391_57,
-    -1.092_548_5,
-    0.546_274_2,
-];
-pub const SH_C3: [f32; 7] = [
-    -0.590_043_6,
-    2.890_611_4,
-    -0.457_045_8,
-    0.373_176_33,
-    -0.457_045_8,
-    1.445_305_7,
-    -0.590_043_6,
-];
-
-/// Real SH basis of degree <= 3 at a unit direction, 3DGS constants and order.
-pub fn sh_basis(d: [f32; 3], degree: usize) -> Vec<f32> {
-    let [x, y, z] = d;
-    let mut out = vec![SH_C0];
-    if degree >= 1 {
-        out.extend([-SH_C1 * y, SH_C1 * z, -SH_C1 * x]);
-    }
-    if degree >= 2 {
-        let (xx, yy, zz, xy, yz, xz) = (x * x, y * y, z * z, x * y, y * z, x * z);
-        out.extend([
-            SH_C2[0] * xy,
-            SH_C2[1] * yz,
-            SH_C2[2] * (2.0 * zz - xx - yy),
-            SH_C2[3] * xz,
-            SH_C2[4] * (xx - yy),
-        ]);
-        if degree >= 3 {
-            out.extend([
-                SH_C3[0] * y * (3.0 * xx - yy),
-                SH_C3[1] * xy * z,
-                SH_C3[2] * y * (4.0 * zz - xx - yy),
-                SH_C3[3] * z * (2.0 * zz - 3.0 * xx - 3.0 * yy),
-                SH_C3[4] * x * (4.0 * zz - xx - yy),
-                SH_C3[5] * z * (xx - yy),
-                SH_C3[6] * x * (xx - 3.0 * yy),
-            ]);
-        }
-    }
-    out
-}
-
-/// Rotation matrix of a unit quaternion (w, x, y, z), 3DGS `build_rotation`.
-pub fn rotation(q: &[f32]) -> [[f32; 3]; 3] {
-    let (w, x, y, z) = (q[0], q[1], q[2], q[3]);
-    [
-        [
-            1.0 - 2.0 * (y * y + z * z),
-            2.0 * (x * y - w * z),
-            2.0 * (x * z + w * y),
-        ],
-        [
-            2.0 * (x * y + w * z),
-            1.0 - 2.0 * (x * x + z * z),
-            2.0 * (y * z - w * x),
-        ],
-        [
-            2.0 * (x * z - w * y),
-            2.0 * (y * z + w * x),
-            1.0 - 2.0 * (x * x + y * y),
-        ],
-    ]
 }
 
 #[derive(Clone, Debug)]
@@ -117,6 +51,23 @@ pub struct HeadSplat {
     pub with_gaussians: bool,
     /// Also output V_voxel and V_gauss `[N, Xo, Yo, Zo]` (tests, debugging).
     pub keep_logits: bool,
+}
+
+/// The uniform of both passes (shaders/head_params.wgsl).
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct Params {
+    /// F_fused `[C, X, Y, Z]`.
+    c: u32,
+    grid: [u32; 3],
+    upsample: u32,
+    classes: u32,
+    degree: u32,
+    gaussians: u32,
+    tiles: [u32; 3],
+    eps: f32,
+    with_gaussians: u32,
+    keep_logits: u32,
 }
 
 /// One output x-plane's results: labels `[Yo * Zo]`, logits `[N, Yo * Zo]`.
@@ -139,60 +90,9 @@ impl HeadSplat {
         (self.sh_degree + 1) * (self.sh_degree + 1)
     }
 
-    /// Inputs: F_fused `[C, X, Y, Z]`, Gaussians `[K, 11]`, F_exp `[K, N * J]`.
-    /// Outputs: labels `[Xo, Yo, Zo]` (u32), the Gaussian table and tile bins of
-    /// head_bin.wgsl (u32 scratch, zeros from the CPU reference), and with
-    /// `keep_logits` V_voxel and V_gauss.
-    pub fn shapes(&self, s: &[&[usize]]) -> Result<Vec<(Vec<usize>, DType)>, OpError> {
-        let (f, g, e) = (s[0], s[1], s[2]);
-        if f.len() != 4 {
-            return op_err(format!("head takes F_fused [C, X, Y, Z], got {f:?}"));
-        }
-        let (c, n) = (f[0], self.classes);
-        if c > MAX_CHANNELS || n > MAX_CLASSES || self.sh_degree > 3 {
-            return op_err(format!(
-                "head supports C <= {MAX_CHANNELS}, N <= {MAX_CLASSES}, L <= 3"
-            ));
-        }
-        if self.norm_weight.len() != c
-            || self.norm_bias.len() != c
-            || self.linear_weight.len() != n * c
-            || self.linear_bias.len() != n
-        {
-            return op_err("head LayerNorm / linear parameters do not match C and N");
-        }
-        if g.len() != 2 || g[1] != GAUSSIAN_LEN || e != [g[0], n * self.coeffs()] {
-            return op_err(format!(
-                "head takes Gaussians [K, 11] and F_exp [K, N*J], got {g:?} and {e:?}"
-            ));
-        }
-        let out = [
-            f[1] * self.upsample,
-            f[2] * self.upsample,
-            f[3] * self.upsample,
-        ];
-        let t = tiles(out);
-        let mut v = vec![
-            (out.to_vec(), DType::U32),
-            (vec![bins_len(t, g[0])], DType::U32),
-        ];
-        if self.keep_logits {
-            v.push((vec![n, out[0], out[1], out[2]], DType::F32));
-            v.push((vec![n, out[0], out[1], out[2]], DType::F32));
-        }
-        Ok(v)
-    }
-
     /// CPU reference: every output voxel in order, every Gaussian tested.
-    pub fn cpu(&self, f: &HostTensor, g: &HostTensor, e: &HostTensor) -> Vec<HostTensor> {
+    pub fn reference(&self, f: &HostTensor, g: &HostTensor, e: &HostTensor) -> Vec<HostTensor> {
         self.cpu_planes(f, g, e, 1, false)
-    }
-
-    /// The cpu backend: x-planes in parallel, each visiting only the Gaussians whose
-    /// cube spans its x (anchor order kept, so the sums are the reference's bit for bit).
-    pub fn cpu_fast(&self, f: &HostTensor, g: &HostTensor, e: &HostTensor) -> Vec<HostTensor> {
-        let threads = super::fast::threads();
-        self.cpu_planes(f, g, e, threads, true)
     }
 
     fn cpu_planes(
@@ -274,11 +174,11 @@ impl HeadSplat {
             v_gauss: vec![0.0f32; n_n * plane],
         };
         let mut feat = vec![0.0f32; c_n];
-        let (x0, x1, lx) = source(a, u, x_n);
+        let tx = source(a, u, x_n);
         let mut gsum = vec![0.0f32; n_n];
         let mut column: Vec<usize> = Vec::with_capacity(list.len());
         for b in 0..yo {
-            let (y0, y1, ly) = source(b, u, y_n);
+            let ty = source(b, u, y_n);
             // The Gaussians whose cube spans this column's y (splat_one's own test on
             // that axis, so the sums keep their terms and order).
             let cy = (b as f32 + 0.5) / u as f32;
@@ -289,14 +189,9 @@ impl HeadSplat {
                 !outside
             }));
             for d in 0..zo {
-                let (z0, z1, lz) = source(d, u, z_n);
-                let lerp = |p: f32, q: f32, l: f32| p * (1.0 - l) + q * l;
+                let tz = source(d, u, z_n);
                 for (c, h) in feat.iter_mut().enumerate() {
-                    let v00 = lerp(at(c, x0, y0, z0), at(c, x0, y0, z1), lz);
-                    let v01 = lerp(at(c, x0, y1, z0), at(c, x0, y1, z1), lz);
-                    let v10 = lerp(at(c, x1, y0, z0), at(c, x1, y0, z1), lz);
-                    let v11 = lerp(at(c, x1, y1, z0), at(c, x1, y1, z1), lz);
-                    *h = lerp(lerp(v00, v01, ly), lerp(v10, v11, ly), lx);
+                    *h = blend(|i, j, k| at(c, i, j, k), tx, ty, tz);
                 }
                 let mean = feat.iter().sum::<f32>() / c_n as f32;
                 let var = feat.iter().map(|h| (h - mean) * (h - mean)).sum::<f32>() / c_n as f32;
@@ -345,33 +240,101 @@ impl HeadSplat {
         }
         out
     }
+}
 
-    pub fn launches(&self, f: &[usize], k: usize) -> Vec<Launch> {
+impl OpKernel for HeadSplat {
+    fn name(&self) -> &'static str {
+        "head_splat"
+    }
+    fn arity(&self) -> usize {
+        3
+    }
+    fn input_dtype(&self, i: usize) -> InputDtype {
+        [InputDtype::F32OrF16, InputDtype::F32, InputDtype::F32][i]
+    }
+
+    /// Inputs: F_fused `[C, X, Y, Z]`, Gaussians `[K, 11]`, F_exp `[K, N * J]`.
+    /// Outputs: labels `[Xo, Yo, Zo]` (u32), the Gaussian table and tile bins of
+    /// head_bin.wgsl (u32 scratch, zeros from the CPU reference), and with
+    /// `keep_logits` V_voxel and V_gauss.
+    fn infer(&self, ins: &[InputMeta]) -> Result<Vec<OutputMeta>, OpError> {
+        let (f, g, e) = (ins[0].0, ins[1].0, ins[2].0);
+        if f.len() != 4 {
+            return op_err(format!("head takes F_fused [C, X, Y, Z], got {f:?}"));
+        }
+        let (c, n) = (f[0], self.classes);
+        if c > MAX_CHANNELS || n > MAX_CLASSES || self.sh_degree > 3 {
+            return op_err(format!(
+                "head supports C <= {MAX_CHANNELS}, N <= {MAX_CLASSES}, L <= 3"
+            ));
+        }
+        if self.norm_weight.len() != c
+            || self.norm_bias.len() != c
+            || self.linear_weight.len() != n * c
+            || self.linear_bias.len() != n
+        {
+            return op_err("head LayerNorm / linear parameters do not match C and N");
+        }
+        if g.len() != 2 || g[1] != GAUSSIAN_LEN || e != [g[0], n * self.coeffs()] {
+            return op_err(format!(
+                "head takes Gaussians [K, 11] and F_exp [K, N*J], got {g:?} and {e:?}"
+            ));
+        }
+        let out = [
+            f[1] * self.upsample,
+            f[2] * self.upsample,
+            f[3] * self.upsample,
+        ];
+        let t = tiles(out);
+        let mut v = vec![
+            (out.to_vec(), DType::U32),
+            (vec![bins_len(t, g[0])], DType::U32),
+        ];
+        if self.keep_logits {
+            v.push((vec![n, out[0], out[1], out[2]], DType::F32));
+            v.push((vec![n, out[0], out[1], out[2]], DType::F32));
+        }
+        Ok(v)
+    }
+
+    fn cpu(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
+        self.reference(ins[0], ins[1], ins[2])
+    }
+
+    /// The cpu backend: x-planes in parallel, each visiting only the Gaussians whose
+    /// cube spans its x (anchor order kept, so the sums are the reference's bit for bit).
+    fn cpu_fast(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
+        let threads = super::fast::threads();
+        self.cpu_planes(ins[0], ins[1], ins[2], threads, true)
+    }
+
+    fn launches(
+        &self,
+        ins: &[TensorDesc],
+        _: &[TensorDesc],
+        _: DeviceCaps,
+    ) -> Result<Vec<Launch>, OpError> {
+        let (f, k) = (&ins[0].shape, ins[1].shape[0]);
         let u = self.upsample;
         let out = [f[1] * u, f[2] * u, f[3] * u];
         let t = tiles(out);
-        let params = [
-            f[0] as u32,
-            f[1] as u32,
-            f[2] as u32,
-            f[3] as u32,
-            u as u32,
-            self.classes as u32,
-            self.sh_degree as u32,
-            k as u32,
-            t[0] as u32,
-            t[1] as u32,
-            t[2] as u32,
-            self.eps.to_bits(),
-            self.with_gaussians as u32,
-            self.keep_logits as u32,
-        ];
-        let dummy = || Bind::Const(Arc::new(vec![0u8; 16]));
+        let params = Params {
+            c: f[0] as u32,
+            grid: [f[1] as u32, f[2] as u32, f[3] as u32],
+            upsample: u as u32,
+            classes: self.classes as u32,
+            degree: self.sh_degree as u32,
+            gaussians: k as u32,
+            tiles: t.map(|v| v as u32),
+            eps: self.eps,
+            with_gaussians: self.with_gaussians as u32,
+            keep_logits: self.keep_logits as u32,
+        };
         let logits = |o: usize| {
             if self.keep_logits {
                 Bind::Output { output: o, part: 0 }
             } else {
-                dummy()
+                unused()
             }
         };
         // head.wgsl's uniform array: lin_w [N, C], norm_w [C], norm_b [C], lin_b [N]
@@ -401,7 +364,13 @@ impl HeadSplat {
             .bind(logits(3))
             .bind(Bind::Input { input: 2, part: 0 })
             .threads((out[0] * out[1] * out[2]) as u64);
-        vec![bin, main]
+        Ok(vec![bin, main])
+    }
+
+    /// Per output voxel: 8 taps per channel, LayerNorm, the N x C projection.
+    fn flops(&self, ins: &[&[usize]], outs: &[&[usize]]) -> u64 {
+        let n_out = outs[0].iter().product::<usize>() as u64;
+        2 * n_out * (ins[0][0] * (8 + self.classes) + 3 * ins[0][0]) as u64
     }
 }
 

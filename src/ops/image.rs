@@ -1,9 +1,12 @@
 //! Image normalisation (SPEC §4.1 step 1): crop the top-left `height x width`, scale
 //! to [0, 1], subtract the ImageNet mean and divide by its std.
 
-use super::launch::{Bind, Launch};
+use bytemuck::{Pod, Zeroable};
+
+use super::contract::{InputDtype, InputMeta, OpKernel, OutputMeta};
+use super::launch::{DeviceCaps, Launch, TensorDesc};
 use super::{op_err, OpError};
-use crate::tensor::HostTensor;
+use crate::tensor::{DType, HostTensor};
 
 pub const IMAGENET_MEAN: [f32; 3] = [0.485, 0.456, 0.406];
 pub const IMAGENET_STD: [f32; 3] = [0.229, 0.224, 0.225];
@@ -15,6 +18,15 @@ pub struct ImageNormalize {
     pub width: usize,
 }
 
+/// The uniform of image.wgsl: the input's row length, the crop.
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct Params {
+    w0: u32,
+    h: u32,
+    w: u32,
+}
+
 /// Packs 8-bit RGB rows into the u32 pixels the op takes.
 pub fn pack_rgb(width: usize, height: usize, rgb: &[u8]) -> HostTensor {
     let px = rgb
@@ -24,18 +36,29 @@ pub fn pack_rgb(width: usize, height: usize, rgb: &[u8]) -> HostTensor {
     HostTensor::u32(&[height, width], px)
 }
 
-impl ImageNormalize {
-    pub fn out_shape(&self, x: &[usize]) -> Result<Vec<usize>, OpError> {
+impl OpKernel for ImageNormalize {
+    fn name(&self) -> &'static str {
+        "image_norm"
+    }
+    fn input_dtype(&self, _i: usize) -> InputDtype {
+        InputDtype::Own
+    }
+    fn infer(&self, ins: &[InputMeta]) -> Result<Vec<OutputMeta>, OpError> {
+        let (x, dtype) = ins[0];
+        if dtype != DType::U32 {
+            return op_err("image_norm takes u32 packed RGB pixels");
+        }
         if x.len() != 2 || x[0] < self.height || x[1] < self.width {
             return op_err(format!(
                 "image of {:?} pixels is smaller than the config's crop {}x{} (rows x columns)",
                 x, self.height, self.width
             ));
         }
-        Ok(vec![3, self.height, self.width])
+        Ok(vec![(vec![3, self.height, self.width], DType::F32)])
     }
 
-    pub fn cpu(&self, x: &HostTensor) -> HostTensor {
+    fn cpu(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
+        let x = ins[0];
         let w0 = x.shape[1];
         let px = x.as_u32();
         let mut y = Vec::with_capacity(3 * self.height * self.width);
@@ -47,17 +70,23 @@ impl ImageNormalize {
                 }
             }
         }
-        HostTensor::f32(&[3, self.height, self.width], y)
+        vec![HostTensor::f32(&[3, self.height, self.width], y)]
     }
 
-    pub fn launch(&self, x: &[usize]) -> Launch {
-        Launch::new(
-            "image.wgsl",
-            "main",
-            &[x[1] as u32, self.height as u32, self.width as u32],
-        )
-        .bind(Bind::Input { input: 0, part: 0 })
-        .bind(Bind::Output { output: 0, part: 0 })
-        .threads((3 * self.height * self.width) as u64)
+    fn launches(
+        &self,
+        ins: &[TensorDesc],
+        _: &[TensorDesc],
+        _: DeviceCaps,
+    ) -> Result<Vec<Launch>, OpError> {
+        let params = Params {
+            w0: ins[0].shape[1] as u32,
+            h: self.height as u32,
+            w: self.width as u32,
+        };
+        Ok(vec![Launch::new("image.wgsl", "main", &params)
+            .inputs(0..1)
+            .outputs(0..1)
+            .threads((3 * self.height * self.width) as u64)])
     }
 }

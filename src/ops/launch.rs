@@ -7,6 +7,8 @@
 use std::ops::Range;
 use std::sync::Arc;
 
+use bytemuck::Pod;
+
 use crate::tensor::DType;
 
 /// Threads per workgroup of every kernel (`WG` in shaders/common.wgsl).
@@ -92,7 +94,9 @@ pub struct Launch {
     pub entry: &'static str,
     /// Pipeline-overridable constants (`override` in WGSL).
     pub constants: Vec<(&'static str, f64)>,
-    /// Bytes of the kernel's `Params` uniform (binding 0).
+    /// The bytes of the kernel's `Params` uniform (binding 0): a `#[repr(C)]` Pod
+    /// struct mirroring the WGSL one, unpadded. The pipeline cache checks its size
+    /// against the shader's; the executor pads the buffer to 16 bytes.
     pub params: Vec<u8>,
     pub binds: Vec<Bind>,
     /// Total threads; the executor rounds up to workgroups and spreads them in 2D.
@@ -100,17 +104,13 @@ pub struct Launch {
 }
 
 impl Launch {
-    pub fn new(shader: &'static str, entry: &'static str, params: &[u32]) -> Self {
-        let mut bytes: Vec<u8> = bytemuck::cast_slice(params).to_vec();
-        // Uniform structs are padded to 16 bytes.
-        while !bytes.len().is_multiple_of(16) || bytes.is_empty() {
-            bytes.extend_from_slice(&0u32.to_le_bytes());
-        }
+    /// A launch of `entry` in `shader` with its uniform parameters `params`.
+    pub fn new<P: Pod>(shader: &'static str, entry: &'static str, params: &P) -> Self {
         Self {
             shader,
             entry,
             constants: Vec::new(),
-            params: bytes,
+            params: bytemuck::bytes_of(params).to_vec(),
             binds: Vec::new(),
             threads: 0,
         }
@@ -123,6 +123,14 @@ impl Launch {
         self.binds.push(b);
         self
     }
+    /// Binds part 0 of each input in `inputs`, in order.
+    pub fn inputs(self, inputs: Range<usize>) -> Self {
+        inputs.fold(self, |l, input| l.bind(Bind::Input { input, part: 0 }))
+    }
+    /// Binds part 0 of each output in `outputs`, in order.
+    pub fn outputs(self, outputs: Range<usize>) -> Self {
+        outputs.fold(self, |l, output| l.bind(Bind::Output { output, part: 0 }))
+    }
     pub fn threads(mut self, n: u64) -> Self {
         self.threads = n;
         self
@@ -134,7 +142,16 @@ pub fn const_f32(values: &[f32]) -> Bind {
     Bind::Const(Arc::new(bytemuck::cast_slice(values).to_vec()))
 }
 
-/// Reinterprets an f32 as the u32 a `Params` slot holds.
-pub fn f32_bits(v: f32) -> u32 {
-    v.to_bits()
+/// A 16-byte constant bound where a kernel declares a buffer this launch does not use
+/// (no residual, no bias): every binding of a shader's layout must be filled.
+pub fn unused() -> Bind {
+    Bind::Const(Arc::new(vec![0u8; 16]))
+}
+
+/// The bytes of a uniform buffer: `params` zero-padded to a whole number of 16-byte
+/// rows (at least one), the granularity of uniform bindings.
+pub fn uniform_bytes(params: &[u8]) -> Vec<u8> {
+    let mut bytes = params.to_vec();
+    bytes.resize(params.len().div_ceil(16).max(1) * 16, 0);
+    bytes
 }

@@ -5,9 +5,12 @@
 //! `q.z > 0.1` and the pixel lies in the cropped image, sampling at feature pixel
 //! `((u + 0.5) / 16 - 0.5, (v + 0.5) / 16 - 0.5)` with zero outside.
 
-use super::launch::{Bind, Launch};
+use bytemuck::{Pod, Zeroable};
+
+use super::contract::{InputDtype, InputMeta, OpKernel, OutputMeta};
+use super::launch::{DeviceCaps, Launch, TensorDesc};
 use super::{op_err, OpError};
-use crate::tensor::HostTensor;
+use crate::tensor::{DType, HostTensor};
 
 /// Largest number of frames (config offsets) one lifting handles.
 pub const MAX_FRAMES: usize = 8;
@@ -24,6 +27,22 @@ pub struct Lift {
     /// Cropped image size (height, width) that bounds a valid pixel.
     pub image: [usize; 2],
     pub stride: f32,
+}
+
+/// The uniform of lift.wgsl (which reads it as words, see common.wgsl).
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct Params {
+    t: u32,
+    c: u32,
+    hf: u32,
+    wf: u32,
+    grid: [u32; 3],
+    img_h: u32,
+    img_w: u32,
+    origin: [f32; 3],
+    voxel_size: f32,
+    stride: f32,
 }
 
 /// One frame's bilinear taps for one voxel, or `None` when it is not valid.
@@ -72,8 +91,18 @@ fn taps(
     Some(out)
 }
 
-impl Lift {
-    pub fn shapes(&self, feats: &[usize], proj: &[usize]) -> Result<Vec<Vec<usize>>, OpError> {
+impl OpKernel for Lift {
+    fn name(&self) -> &'static str {
+        "lift"
+    }
+    fn arity(&self) -> usize {
+        2
+    }
+    fn input_dtype(&self, i: usize) -> InputDtype {
+        [InputDtype::F32OrF16, InputDtype::F32][i]
+    }
+    fn infer(&self, ins: &[InputMeta]) -> Result<Vec<OutputMeta>, OpError> {
+        let ((feats, dtype), (proj, _)) = (ins[0], ins[1]);
         if feats.len() != 4
             || proj != [feats[0], PROJ_STRIDE]
             || feats[0] == 0
@@ -84,10 +113,15 @@ impl Lift {
             ));
         }
         let [x, y, z] = self.grid;
-        Ok(vec![vec![feats[1], x, y, z], vec![x, y, z]])
+        // F_lift is stored like the features.
+        Ok(vec![
+            (vec![feats[1], x, y, z], dtype),
+            (vec![x, y, z], DType::U32),
+        ])
     }
 
-    pub fn cpu(&self, feats: &HostTensor, proj: &HostTensor) -> Vec<HostTensor> {
+    fn cpu(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
+        let (feats, proj) = (ins[0], ins[1]);
         let (t_n, c_n, hf, wf) = (
             feats.shape[0],
             feats.shape[1],
@@ -139,29 +173,29 @@ impl Lift {
         ]
     }
 
-    pub fn launch(&self, feats: &[usize]) -> Launch {
+    fn launches(
+        &self,
+        ins: &[TensorDesc],
+        _: &[TensorDesc],
+        _: DeviceCaps,
+    ) -> Result<Vec<Launch>, OpError> {
+        let feats = &ins[0].shape;
         let [gx, gy, gz] = self.grid;
-        let params = [
-            feats[0] as u32,
-            feats[1] as u32,
-            feats[2] as u32,
-            feats[3] as u32,
-            gx as u32,
-            gy as u32,
-            gz as u32,
-            self.image[0] as u32,
-            self.image[1] as u32,
-            self.origin[0].to_bits(),
-            self.origin[1].to_bits(),
-            self.origin[2].to_bits(),
-            self.voxel_size.to_bits(),
-            self.stride.to_bits(),
-        ];
-        Launch::new("lift.wgsl", "main", &params)
-            .bind(Bind::Input { input: 0, part: 0 })
-            .bind(Bind::Input { input: 1, part: 0 })
-            .bind(Bind::Output { output: 0, part: 0 })
-            .bind(Bind::Output { output: 1, part: 0 })
-            .threads((gx * gy * gz) as u64)
+        let params = Params {
+            t: feats[0] as u32,
+            c: feats[1] as u32,
+            hf: feats[2] as u32,
+            wf: feats[3] as u32,
+            grid: self.grid.map(|v| v as u32),
+            img_h: self.image[0] as u32,
+            img_w: self.image[1] as u32,
+            origin: self.origin,
+            voxel_size: self.voxel_size,
+            stride: self.stride,
+        };
+        Ok(vec![Launch::new("lift.wgsl", "main", &params)
+            .inputs(0..2)
+            .outputs(0..2)
+            .threads((gx * gy * gz) as u64)])
     }
 }

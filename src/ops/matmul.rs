@@ -8,15 +8,81 @@
 
 use std::sync::Arc;
 
-use super::launch::{Bind, Launch, TensorDesc};
-use super::{op_err, OpError};
-use crate::tensor::HostTensor;
+use bytemuck::{Pod, Zeroable};
 
-pub fn matmul_shape(a: &[usize], b: &[usize]) -> Result<Vec<usize>, OpError> {
-    if a.len() != 2 || b.len() != 2 || a[1] != b[0] {
-        return op_err(format!("matmul needs [M, K] x [K, N], got {a:?} x {b:?}"));
+use super::contract::{InputMeta, OpKernel, OutputMeta};
+use super::fast;
+use super::launch::{unused, Bind, DeviceCaps, Launch, TensorDesc};
+use super::{op_err, OpError};
+use crate::tensor::{DType, HostTensor};
+
+/// `C[M, N] = A[M, K] B[K, N]` of two tensors.
+#[derive(Clone, Copy, Debug)]
+pub struct MatMul;
+
+/// The uniform of matmul.wgsl and matmul_vec4.wgsl: the rows of this launch, their
+/// offsets into the A and C parts, the epilogue switches.
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct Params {
+    m: u32,
+    k: u32,
+    n: u32,
+    a_row0: u32,
+    c_row0: u32,
+    has_bias: u32,
+    relu: u32,
+}
+
+impl OpKernel for MatMul {
+    fn name(&self) -> &'static str {
+        "matmul"
     }
-    Ok(vec![a[0], b[1]])
+    fn arity(&self) -> usize {
+        2
+    }
+    fn infer(&self, ins: &[InputMeta]) -> Result<Vec<OutputMeta>, OpError> {
+        let (a, b) = (ins[0].0, ins[1].0);
+        if a.len() != 2 || b.len() != 2 || a[1] != b[0] {
+            return op_err(format!("matmul needs [M, K] x [K, N], got {a:?} x {b:?}"));
+        }
+        Ok(vec![(vec![a[0], b[1]], DType::F32)])
+    }
+    fn cpu(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
+        vec![matmul_cpu(ins[0], ins[1], None, false)]
+    }
+    fn cpu_fast(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
+        vec![fast::matmul(ins[0], ins[1], None, false)]
+    }
+    fn launches(
+        &self,
+        ins: &[TensorDesc],
+        outs: &[TensorDesc],
+        _: DeviceCaps,
+    ) -> Result<Vec<Launch>, OpError> {
+        let (a, b) = (&ins[0], &ins[1]);
+        if !b.is_single() {
+            return op_err(format!(
+                "matmul: B of shape {:?} exceeds the largest storage binding",
+                b.shape
+            ));
+        }
+        Ok(launches(
+            a,
+            &outs[0],
+            a.shape[1],
+            b.shape[1],
+            Bind::Input { input: 1, part: 0 },
+            None,
+            false,
+        ))
+    }
+    fn flops(&self, ins: &[&[usize]], outs: &[&[usize]]) -> u64 {
+        2 * (outs[0].iter().product::<usize>() * ins[0][1]) as u64
+    }
+    fn splits(&self) -> bool {
+        true
+    }
 }
 
 /// CPU reference: C = A B (+ bias), then ReLU if asked.
@@ -67,17 +133,17 @@ fn launches(
                 continue;
             }
             let m = (r1 - r0) as u32;
-            let params = [
+            let params = Params {
                 m,
-                k as u32,
-                n as u32,
-                (r0 - ra.start) as u32,
-                (r0 - rc.start) as u32,
-                bias.is_some() as u32,
-                relu as u32,
-            ];
+                k: k as u32,
+                n: n as u32,
+                a_row0: (r0 - ra.start) as u32,
+                c_row0: (r0 - rc.start) as u32,
+                has_bias: bias.is_some() as u32,
+                relu: relu as u32,
+            };
             let threads = m.div_ceil(4) as u64 * (n as u64).div_ceil(4);
-            let bias_bind = bias.clone().unwrap_or(Bind::Const(Arc::new(vec![0u8; 16])));
+            let bias_bind = bias.clone().unwrap_or_else(unused);
             out.push(
                 Launch::new(shader, "main", &params)
                     .bind(Bind::Input { input: 0, part: pa })
@@ -92,28 +158,6 @@ fn launches(
         }
     }
     out
-}
-
-pub fn matmul_launches(
-    a: &TensorDesc,
-    b: &TensorDesc,
-    c: &TensorDesc,
-) -> Result<Vec<Launch>, OpError> {
-    if !b.is_single() {
-        return op_err(format!(
-            "matmul: B of shape {:?} exceeds the largest storage binding",
-            b.shape
-        ));
-    }
-    Ok(launches(
-        a,
-        c,
-        a.shape[1],
-        b.shape[1],
-        Bind::Input { input: 1, part: 0 },
-        None,
-        false,
-    ))
 }
 
 /// `y = x W^T + b` with W in PyTorch layout `[O, I]`; x is `[M, I]`.
@@ -132,7 +176,26 @@ impl Linear {
         self.weight.shape[0]
     }
 
-    pub fn shape(&self, x: &[usize]) -> Result<Vec<usize>, OpError> {
+    /// W^T as `[I, O]`, the B operand of the matmul kernel.
+    pub fn weight_t(&self) -> HostTensor {
+        let (o, i) = (self.out_features(), self.in_features());
+        let w = self.weight.as_f32();
+        let mut t = vec![0.0f32; o * i];
+        for r in 0..o {
+            for c in 0..i {
+                t[c * o + r] = w[r * i + c];
+            }
+        }
+        HostTensor::f32(&[i, o], t)
+    }
+}
+
+impl OpKernel for Linear {
+    fn name(&self) -> &'static str {
+        "linear"
+    }
+    fn infer(&self, ins: &[InputMeta]) -> Result<Vec<OutputMeta>, OpError> {
+        let x = ins[0].0;
         if self.weight.shape.len() != 2 {
             return op_err(format!(
                 "linear weight must be [O, I], got {:?}",
@@ -154,34 +217,41 @@ impl Linear {
                 self.in_features()
             ));
         }
-        Ok(vec![x[0], self.out_features()])
+        Ok(vec![(vec![x[0], self.out_features()], DType::F32)])
     }
 
-    /// W^T as `[I, O]`, the B operand of the matmul kernel.
-    pub fn weight_t(&self) -> HostTensor {
-        let (o, i) = (self.out_features(), self.in_features());
-        let w = self.weight.as_f32();
-        let mut t = vec![0.0f32; o * i];
-        for r in 0..o {
-            for c in 0..i {
-                t[c * o + r] = w[r * i + c];
-            }
-        }
-        HostTensor::f32(&[i, o], t)
+    fn cpu(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
+        vec![matmul_cpu(
+            ins[0],
+            &self.weight_t(),
+            self.bias.as_deref(),
+            self.relu,
+        )]
     }
 
-    pub fn cpu(&self, x: &HostTensor) -> HostTensor {
-        matmul_cpu(x, &self.weight_t(), self.bias.as_deref(), self.relu)
+    fn cpu_fast(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
+        vec![fast::linear(
+            ins[0],
+            &self.weight,
+            self.bias.as_deref(),
+            self.relu,
+        )]
     }
 
-    pub fn launches(&self, x: &TensorDesc, y: &TensorDesc) -> Vec<Launch> {
+    fn launches(
+        &self,
+        ins: &[TensorDesc],
+        outs: &[TensorDesc],
+        _: DeviceCaps,
+    ) -> Result<Vec<Launch>, OpError> {
+        let (x, y) = (&ins[0], &outs[0]);
         let wt = self.weight_t();
         let b = Bind::Const(Arc::new(wt.to_bytes()));
         let bias = self
             .bias
             .as_ref()
             .map(|v| Bind::Const(Arc::new(bytemuck::cast_slice(v).to_vec())));
-        launches(
+        Ok(launches(
             x,
             y,
             self.in_features(),
@@ -189,6 +259,14 @@ impl Linear {
             b,
             bias,
             self.relu,
-        )
+        ))
+    }
+
+    fn flops(&self, _ins: &[&[usize]], outs: &[&[usize]]) -> u64 {
+        2 * (outs[0].iter().product::<usize>() * self.in_features()) as u64
+    }
+
+    fn splits(&self) -> bool {
+        true
     }
 }

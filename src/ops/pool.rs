@@ -1,10 +1,15 @@
 //! Max pooling: 2D windows (the ResNet stem's 3x3/2 pad 1) and the max over one axis
 //! (the TPV plane pools of SPEC §4.4).
 
-use super::launch::{Bind, Launch};
+use bytemuck::{Pod, Zeroable};
+
+use super::contract::{InputDtype, InputMeta, OpKernel, OutputMeta};
+use super::launch::{DeviceCaps, Launch, TensorDesc};
 use super::{op_err, OpError};
 use crate::tensor::HostTensor;
 
+/// 2D max pooling of `[C, H, W]` (padding counts as -inf); f16 storage keeps the
+/// input's dtype.
 #[derive(Clone, Copy, Debug)]
 pub struct MaxPool2d {
     pub kernel: usize,
@@ -12,8 +17,22 @@ pub struct MaxPool2d {
     pub padding: usize,
 }
 
+/// The uniform of maxpool2d.wgsl.
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct PoolParams {
+    c: u32,
+    h: u32,
+    w: u32,
+    oh: u32,
+    ow: u32,
+    k: u32,
+    s: u32,
+    p: u32,
+}
+
 impl MaxPool2d {
-    pub fn out_shape(&self, x: &[usize]) -> Result<Vec<usize>, OpError> {
+    fn out_shape(&self, x: &[usize]) -> Result<Vec<usize>, OpError> {
         if x.len() != 3 || self.stride == 0 || 2 * self.padding > self.kernel {
             return op_err(format!("maxpool2d {self:?} takes [C, H, W], got {x:?}"));
         }
@@ -25,8 +44,20 @@ impl MaxPool2d {
         };
         Ok(vec![x[0], o(x[1])?, o(x[2])?])
     }
+}
 
-    pub fn cpu(&self, x: &HostTensor) -> HostTensor {
+impl OpKernel for MaxPool2d {
+    fn name(&self) -> &'static str {
+        "maxpool2d"
+    }
+    fn input_dtype(&self, _i: usize) -> InputDtype {
+        InputDtype::F32OrF16
+    }
+    fn infer(&self, ins: &[InputMeta]) -> Result<Vec<OutputMeta>, OpError> {
+        Ok(vec![(self.out_shape(ins[0].0)?, ins[0].1)])
+    }
+    fn cpu(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
+        let x = ins[0];
         let s = self.out_shape(&x.shape).expect("checked");
         let (h, w) = (x.shape[1], x.shape[2]);
         let xv = x.as_f32();
@@ -48,24 +79,29 @@ impl MaxPool2d {
                 }
             }
         }
-        HostTensor::f32(&s, y)
+        vec![HostTensor::f32(&s, y)]
     }
-
-    pub fn launch(&self, x: &[usize], y: &[usize]) -> Launch {
-        let params = [
-            x[0] as u32,
-            x[1] as u32,
-            x[2] as u32,
-            y[1] as u32,
-            y[2] as u32,
-            self.kernel as u32,
-            self.stride as u32,
-            self.padding as u32,
-        ];
-        Launch::new("maxpool2d.wgsl", "main", &params)
-            .bind(Bind::Input { input: 0, part: 0 })
-            .bind(Bind::Output { output: 0, part: 0 })
-            .threads(y.iter().product::<usize>() as u64)
+    fn launches(
+        &self,
+        ins: &[TensorDesc],
+        outs: &[TensorDesc],
+        _: DeviceCaps,
+    ) -> Result<Vec<Launch>, OpError> {
+        let (x, y) = (&ins[0].shape, &outs[0].shape);
+        let params = PoolParams {
+            c: x[0] as u32,
+            h: x[1] as u32,
+            w: x[2] as u32,
+            oh: y[1] as u32,
+            ow: y[2] as u32,
+            k: self.kernel as u32,
+            s: self.stride as u32,
+            p: self.padding as u32,
+        };
+        Ok(vec![Launch::new("maxpool2d.wgsl", "main", &params)
+            .inputs(0..1)
+            .outputs(0..1)
+            .threads(y.iter().product::<usize>() as u64)])
     }
 }
 
@@ -78,39 +114,75 @@ fn around(shape: &[usize], axis: usize) -> (usize, usize, usize) {
     )
 }
 
-pub fn max_axis_shape(x: &[usize], axis: usize) -> Result<Vec<usize>, OpError> {
-    if axis >= x.len() || x[axis] == 0 {
-        return op_err(format!("max over axis {axis} of a tensor of shape {x:?}"));
-    }
-    let mut s = x.to_vec();
-    s.remove(axis);
-    Ok(s)
+/// Max over one axis of a tensor (e.g. a TPV plane pool of `[C, X, Y, Z]`); f16
+/// storage keeps the input's dtype.
+#[derive(Clone, Copy, Debug)]
+pub struct MaxAxis {
+    pub axis: usize,
 }
 
-pub fn max_axis_cpu(x: &HostTensor, axis: usize) -> HostTensor {
-    let s = max_axis_shape(&x.shape, axis).expect("checked");
-    let (outer, n, inner) = around(&x.shape, axis);
-    let xv = x.as_f32();
-    let mut y = vec![f32::NEG_INFINITY; outer * inner];
-    for o in 0..outer {
-        for k in 0..n {
-            let row = &xv[(o * n + k) * inner..(o * n + k + 1) * inner];
-            for (m, &v) in y[o * inner..(o + 1) * inner].iter_mut().zip(row) {
-                *m = m.max(v);
+/// The uniform of max_axis.wgsl: the input as `[outer, n, inner]`.
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct AxisParams {
+    outer: u32,
+    n: u32,
+    inner: u32,
+}
+
+impl MaxAxis {
+    fn out_shape(&self, x: &[usize]) -> Result<Vec<usize>, OpError> {
+        let axis = self.axis;
+        if axis >= x.len() || x[axis] == 0 {
+            return op_err(format!("max over axis {axis} of a tensor of shape {x:?}"));
+        }
+        let mut s = x.to_vec();
+        s.remove(axis);
+        Ok(s)
+    }
+}
+
+impl OpKernel for MaxAxis {
+    fn name(&self) -> &'static str {
+        "max_axis"
+    }
+    fn input_dtype(&self, _i: usize) -> InputDtype {
+        InputDtype::F32OrF16
+    }
+    fn infer(&self, ins: &[InputMeta]) -> Result<Vec<OutputMeta>, OpError> {
+        Ok(vec![(self.out_shape(ins[0].0)?, ins[0].1)])
+    }
+    fn cpu(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
+        let x = ins[0];
+        let s = self.out_shape(&x.shape).expect("checked");
+        let (outer, n, inner) = around(&x.shape, self.axis);
+        let xv = x.as_f32();
+        let mut y = vec![f32::NEG_INFINITY; outer * inner];
+        for o in 0..outer {
+            for k in 0..n {
+                let row = &xv[(o * n + k) * inner..(o * n + k + 1) * inner];
+                for (m, &v) in y[o * inner..(o + 1) * inner].iter_mut().zip(row) {
+                    *m = m.max(v);
+                }
             }
         }
+        vec![HostTensor::f32(&s, y)]
     }
-    HostTensor::f32(&s, y)
-}
-
-pub fn max_axis_launch(x: &[usize], axis: usize) -> Launch {
-    let (outer, n, inner) = around(x, axis);
-    Launch::new(
-        "max_axis.wgsl",
-        "main",
-        &[outer as u32, n as u32, inner as u32],
-    )
-    .bind(Bind::Input { input: 0, part: 0 })
-    .bind(Bind::Output { output: 0, part: 0 })
-    .threads((outer * inner) as u64)
+    fn launches(
+        &self,
+        ins: &[TensorDesc],
+        _: &[TensorDesc],
+        _: DeviceCaps,
+    ) -> Result<Vec<Launch>, OpError> {
+        let (outer, n, inner) = around(&ins[0].shape, self.axis);
+        let params = AxisParams {
+            outer: outer as u32,
+            n: n as u32,
+            inner: inner as u32,
+        };
+        Ok(vec![Launch::new("max_axis.wgsl", "main", &params)
+            .inputs(0..1)
+            .outputs(0..1)
+            .threads((outer * inner) as u64)])
+    }
 }

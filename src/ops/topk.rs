@@ -8,9 +8,12 @@
 //! thread scans, and chunks scatter the keys below T and the first ties (by index) into
 //! K slots; finally each selected element's rank among the K gives its place.
 
-use super::launch::{Bind, Launch};
+use bytemuck::{Pod, Zeroable};
+
+use super::contract::{InputMeta, OpKernel, OutputMeta};
+use super::launch::{DeviceCaps, Launch, TensorDesc};
 use super::{op_err, OpError};
-use crate::tensor::HostTensor;
+use crate::tensor::{DType, HostTensor};
 
 /// Elements per chunk of the count / scatter passes.
 pub const CHUNK: usize = 256;
@@ -25,43 +28,68 @@ pub fn score_key(s: f32) -> u32 {
     }
 }
 
+/// The indices of the K highest scores of an f32 tensor of any shape (flat indices).
 #[derive(Clone, Copy, Debug)]
 pub struct TopK {
     pub k: usize,
 }
 
-impl TopK {
+/// The uniform of every topk.wgsl pass: scores, K, chunks, the radix pass's shift.
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct Params {
+    n: u32,
+    k: u32,
+    chunks: u32,
+    shift: u32,
+}
+
+impl OpKernel for TopK {
+    fn name(&self) -> &'static str {
+        "topk"
+    }
+
     /// Outputs: indices `[K]` (u32), histogram scratch `[256]`, work scratch.
-    pub fn shapes(&self, scores: &[usize]) -> Result<Vec<Vec<usize>>, OpError> {
-        let n: usize = scores.iter().product();
+    fn infer(&self, ins: &[InputMeta]) -> Result<Vec<OutputMeta>, OpError> {
+        let n: usize = ins[0].0.iter().product();
         if self.k == 0 || self.k > n {
             return op_err(format!("top-{} of {n} scores", self.k));
         }
-        Ok(vec![vec![self.k], vec![256], vec![work_len(n, self.k)]])
+        let shapes = [vec![self.k], vec![256], vec![work_len(n, self.k)]];
+        Ok(shapes.into_iter().map(|s| (s, DType::U32)).collect())
     }
 
-    pub fn cpu(&self, scores: &HostTensor) -> Vec<HostTensor> {
-        let s = scores.as_f32();
+    fn cpu(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
+        let s = ins[0].as_f32();
         let mut order: Vec<u32> = (0..s.len() as u32).collect();
         order.sort_by_key(|&i| (score_key(s[i as usize]), i));
         order.truncate(self.k);
         let n = s.len();
         vec![
             HostTensor::u32(&[self.k], order),
-            HostTensor::zeros(&[256], crate::tensor::DType::U32),
-            HostTensor::zeros(&[work_len(n, self.k)], crate::tensor::DType::U32),
+            HostTensor::zeros(&[256], DType::U32),
+            HostTensor::zeros(&[work_len(n, self.k)], DType::U32),
         ]
     }
 
-    pub fn launches(&self, n: usize) -> Vec<Launch> {
+    fn launches(
+        &self,
+        ins: &[TensorDesc],
+        _: &[TensorDesc],
+        _: DeviceCaps,
+    ) -> Result<Vec<Launch>, OpError> {
+        let n = ins[0].numel();
         let chunks = n.div_ceil(CHUNK);
-        let params = |shift: u32| [n as u32, self.k as u32, chunks as u32, shift];
+        let params = |shift: u32| Params {
+            n: n as u32,
+            k: self.k as u32,
+            chunks: chunks as u32,
+            shift,
+        };
         let launch = |entry: &'static str, shift: u32, threads: usize| {
             Launch::new("topk.wgsl", entry, &params(shift))
-                .bind(Bind::Input { input: 0, part: 0 })
-                .bind(Bind::Output { output: 0, part: 0 })
-                .bind(Bind::Output { output: 1, part: 0 })
-                .bind(Bind::Output { output: 2, part: 0 })
+                .inputs(0..1)
+                .outputs(0..3)
                 .threads(threads as u64)
         };
         let mut out = vec![launch("init", 0, 1)];
@@ -74,7 +102,7 @@ impl TopK {
         out.push(launch("scan", 0, 1));
         out.push(launch("scatter", 0, chunks));
         out.push(launch("rank", 0, self.k));
-        out
+        Ok(out)
     }
 }
 

@@ -2,9 +2,12 @@
 //! `F_tpv = w0 F_XY[:, x, y] + w1 F_YZ[:, y, z] + w2 F_ZX[:, x, z]`,
 //! `F_fused = F_voxel + F_tpv`, `M_sim = cos(F_voxel, F_tpv)` (or the dot product).
 
-use super::launch::{Bind, Launch};
+use bytemuck::{Pod, Zeroable};
+
+use super::contract::{InputDtype, InputMeta, OpKernel, OutputMeta};
+use super::launch::{DeviceCaps, Launch, TensorDesc};
 use super::{op_err, OpError};
-use crate::tensor::HostTensor;
+use crate::tensor::{DType, HostTensor};
 
 /// Inputs: `w [3, X, Y, Z]`, `F_XY [C, X, Y]`, `F_YZ [C, Y, Z]`, `F_ZX [C, X, Z]`,
 /// `F_voxel [C, X, Y, Z]`. Outputs: `F_tpv`, `F_fused` (both `[C, X, Y, Z]`), `M_sim [X, Y, Z]`.
@@ -13,8 +16,30 @@ pub struct TpvFuse {
     pub cosine: bool,
 }
 
-impl TpvFuse {
-    pub fn shapes(&self, s: &[&[usize]]) -> Result<Vec<Vec<usize>>, OpError> {
+/// The uniform of tpv.wgsl (which reads it as words, see common.wgsl).
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct Params {
+    c: u32,
+    x: u32,
+    y: u32,
+    z: u32,
+    cosine: u32,
+}
+
+impl OpKernel for TpvFuse {
+    fn name(&self) -> &'static str {
+        "tpv_fuse"
+    }
+    fn arity(&self) -> usize {
+        5
+    }
+    fn input_dtype(&self, _i: usize) -> InputDtype {
+        InputDtype::F32OrF16
+    }
+
+    fn infer(&self, ins: &[InputMeta]) -> Result<Vec<OutputMeta>, OpError> {
+        let s: Vec<&[usize]> = ins.iter().map(|(s, _)| *s).collect();
         let fv = s[4];
         if fv.len() != 4 {
             return op_err(format!("F_voxel must be [C, X, Y, Z], got {fv:?}"));
@@ -29,10 +54,16 @@ impl TpvFuse {
                 ));
             }
         }
-        Ok(vec![fv.to_vec(), fv.to_vec(), vec![x, y, z]])
+        // F_tpv and F_fused are stored like F_voxel; M_sim is f32.
+        let stored = ins[4].1;
+        Ok(vec![
+            (fv.to_vec(), stored),
+            (fv.to_vec(), stored),
+            (vec![x, y, z], DType::F32),
+        ])
     }
 
-    pub fn cpu(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
+    fn cpu(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
         let fv = &ins[4].shape;
         let (c_n, x_n, y_n, z_n) = (fv[0], fv[1], fv[2], fv[3]);
         let v_n = x_n * y_n * z_n;
@@ -74,24 +105,23 @@ impl TpvFuse {
         ]
     }
 
-    pub fn launch(&self, fv: &[usize]) -> Launch {
-        let mut l = Launch::new(
-            "tpv.wgsl",
-            "main",
-            &[
-                fv[0] as u32,
-                fv[1] as u32,
-                fv[2] as u32,
-                fv[3] as u32,
-                self.cosine as u32,
-            ],
-        );
-        for i in 0..5 {
-            l = l.bind(Bind::Input { input: i, part: 0 });
-        }
-        for o in 0..3 {
-            l = l.bind(Bind::Output { output: o, part: 0 });
-        }
-        l.threads((fv[1] * fv[2] * fv[3]) as u64)
+    fn launches(
+        &self,
+        ins: &[TensorDesc],
+        _: &[TensorDesc],
+        _: DeviceCaps,
+    ) -> Result<Vec<Launch>, OpError> {
+        let fv = &ins[4].shape;
+        let params = Params {
+            c: fv[0] as u32,
+            x: fv[1] as u32,
+            y: fv[2] as u32,
+            z: fv[3] as u32,
+            cosine: self.cosine as u32,
+        };
+        Ok(vec![Launch::new("tpv.wgsl", "main", &params)
+            .inputs(0..5)
+            .outputs(0..3)
+            .threads((fv[1] * fv[2] * fv[3]) as u64)])
     }
 }

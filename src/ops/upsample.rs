@@ -3,11 +3,32 @@
 //! source coordinate `(dst + 0.5) / u - 0.5`, clamped below at 0, neighbours clamped
 //! at the last index.
 
-use super::launch::{Bind, Launch};
+use bytemuck::{Pod, Zeroable};
+
+use super::contract::{InputDtype, InputMeta, OpKernel, OutputMeta};
+use super::launch::{DeviceCaps, Launch, TensorDesc};
 use super::{op_err, OpError};
 use crate::tensor::HostTensor;
 
-pub fn out_shape(x: &[usize], factor: usize) -> Result<Vec<usize>, OpError> {
+/// Trilinear upsampling of `[C, X, Y, Z]` by `factor`; f16 storage keeps the input's
+/// dtype.
+#[derive(Clone, Copy, Debug)]
+pub struct Upsample3d {
+    pub factor: usize,
+}
+
+/// The uniform of upsample3d.wgsl: the input's shape, the factor.
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct Params {
+    c: u32,
+    x: u32,
+    y: u32,
+    z: u32,
+    u: u32,
+}
+
+fn out_shape(x: &[usize], factor: usize) -> Result<Vec<usize>, OpError> {
     if x.len() != 4 || factor == 0 {
         return op_err(format!(
             "trilinear upsample x{factor} takes [C, X, Y, Z], got {x:?}"
@@ -24,7 +45,22 @@ pub fn source(dst: usize, factor: usize, n: usize) -> (usize, usize, f32) {
     (i0, i1, s - i0 as f32)
 }
 
-pub fn trilinear_cpu(x: &HostTensor, u: usize) -> HostTensor {
+/// Source taps along one axis: `(i0, i1, weight of i1)`, as [`source`] gives them.
+pub type Taps = (usize, usize, f32);
+
+/// The trilinear blend of the values `at(i, j, k)` at the taps along x, y and z (the
+/// order of the sums the kernels use: z, then y, then x).
+pub fn blend(at: impl Fn(usize, usize, usize) -> f32, x: Taps, y: Taps, z: Taps) -> f32 {
+    let ((x0, x1, lx), (y0, y1, ly), (z0, z1, lz)) = (x, y, z);
+    let lerp = |p: f32, q: f32, l: f32| p * (1.0 - l) + q * l;
+    let v00 = lerp(at(x0, y0, z0), at(x0, y0, z1), lz);
+    let v01 = lerp(at(x0, y1, z0), at(x0, y1, z1), lz);
+    let v10 = lerp(at(x1, y0, z0), at(x1, y0, z1), lz);
+    let v11 = lerp(at(x1, y1, z0), at(x1, y1, z1), lz);
+    lerp(lerp(v00, v01, ly), lerp(v10, v11, ly), lx)
+}
+
+fn trilinear_cpu(x: &HostTensor, u: usize) -> HostTensor {
     let s = out_shape(&x.shape, u).expect("checked");
     let (c, nx, ny, nz) = (x.shape[0], x.shape[1], x.shape[2], x.shape[3]);
     let xv = x.as_f32();
@@ -32,17 +68,12 @@ pub fn trilinear_cpu(x: &HostTensor, u: usize) -> HostTensor {
     let at = |ch: usize, i: usize, j: usize, k: usize| xv[((ch * nx + i) * ny + j) * nz + k];
     for ch in 0..c {
         for a in 0..s[1] {
-            let (x0, x1, lx) = source(a, u, nx);
+            let tx = source(a, u, nx);
             for b in 0..s[2] {
-                let (y0, y1, ly) = source(b, u, ny);
+                let ty = source(b, u, ny);
                 for d in 0..s[3] {
-                    let (z0, z1, lz) = source(d, u, nz);
-                    let lerp = |p: f32, q: f32, l: f32| p * (1.0 - l) + q * l;
-                    let v00 = lerp(at(ch, x0, y0, z0), at(ch, x0, y0, z1), lz);
-                    let v01 = lerp(at(ch, x0, y1, z0), at(ch, x0, y1, z1), lz);
-                    let v10 = lerp(at(ch, x1, y0, z0), at(ch, x1, y0, z1), lz);
-                    let v11 = lerp(at(ch, x1, y1, z0), at(ch, x1, y1, z1), lz);
-                    y.push(lerp(lerp(v00, v01, ly), lerp(v10, v11, ly), lx));
+                    let tz = source(d, u, nz);
+                    y.push(blend(|i, j, k| at(ch, i, j, k), tx, ty, tz));
                 }
             }
         }
@@ -50,20 +81,36 @@ pub fn trilinear_cpu(x: &HostTensor, u: usize) -> HostTensor {
     HostTensor::f32(&s, y)
 }
 
-pub fn launch(x: &[usize], factor: usize) -> Launch {
-    let n: usize = x.iter().product::<usize>() * factor.pow(3);
-    Launch::new(
-        "upsample3d.wgsl",
-        "main",
-        &[
-            x[0] as u32,
-            x[1] as u32,
-            x[2] as u32,
-            x[3] as u32,
-            factor as u32,
-        ],
-    )
-    .bind(Bind::Input { input: 0, part: 0 })
-    .bind(Bind::Output { output: 0, part: 0 })
-    .threads(n as u64)
+impl OpKernel for Upsample3d {
+    fn name(&self) -> &'static str {
+        "upsample3d"
+    }
+    fn input_dtype(&self, _i: usize) -> InputDtype {
+        InputDtype::F32OrF16
+    }
+    fn infer(&self, ins: &[InputMeta]) -> Result<Vec<OutputMeta>, OpError> {
+        Ok(vec![(out_shape(ins[0].0, self.factor)?, ins[0].1)])
+    }
+    fn cpu(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
+        vec![trilinear_cpu(ins[0], self.factor)]
+    }
+    fn launches(
+        &self,
+        ins: &[TensorDesc],
+        outs: &[TensorDesc],
+        _: DeviceCaps,
+    ) -> Result<Vec<Launch>, OpError> {
+        let x = &ins[0].shape;
+        let params = Params {
+            c: x[0] as u32,
+            x: x[1] as u32,
+            y: x[2] as u32,
+            z: x[3] as u32,
+            u: self.factor as u32,
+        };
+        Ok(vec![Launch::new("upsample3d.wgsl", "main", &params)
+            .inputs(0..1)
+            .outputs(0..1)
+            .threads(outs[0].numel() as u64)])
+    }
 }

@@ -2,7 +2,7 @@
 //! image_3 right) on the GPU, disparity to cam2 depth with the focal length and
 //! baseline of `calib.txt`, and KITTI's D1 error against a ground-truth depth map.
 //!
-//! The matcher is a graph of [`StereoOp`] stages, so it runs on either backend and its
+//! The matcher is a graph of the [`crate::ops::stereo`] stages, so it runs on either backend and its
 //! volumes split into row bands under the device's binding limit like any tensor.
 
 use std::collections::hash_map::Entry;
@@ -16,8 +16,7 @@ use crate::data::image::{DepthImage, RgbImage};
 use crate::graph::profile::Profile;
 use crate::graph::{Executor, Graph, GraphError, ValueId};
 use crate::ops::image::pack_rgb;
-use crate::ops::stereo::{Aggregate, StereoOp};
-use crate::ops::Op;
+use crate::ops::stereo::{Aggregate, Census, Cost, LrCheck, Median3, Texture, Wta};
 use crate::tensor::DType;
 
 /// Semi-global matching settings.
@@ -108,46 +107,33 @@ pub fn sgm_graph(
     let mut g = Graph::new();
     let left = g.input("stereo.left", &[height, width], DType::U32);
     let right = g.input("stereo.right", &[height, width], DType::U32);
-    let st = |s| Op::Stereo(s);
-    let cl = g.add("stereo.census_left", st(StereoOp::Census), &[left])?;
-    let cr = g.add("stereo.census_right", st(StereoOp::Census), &[right])?;
+    let cl = g.add("stereo.census_left", Census, &[left])?;
+    let cr = g.add("stereo.census_right", Census, &[right])?;
     let d = cfg.disparities;
-    let cost = g.add(
-        "stereo.cost",
-        st(StereoOp::Cost { disparities: d }),
-        &[cl, cr],
-    )?;
+    let cost = g.add("stereo.cost", Cost { disparities: d }, &[cl, cr])?;
     let agg = Aggregate {
         disparities: d,
         p1: cfg.p1,
         p2: cfg.p2,
         paths: cfg.paths,
     };
-    let sums = g.add("stereo.aggregate", st(StereoOp::Aggregate(agg)), &[cost])?;
+    let sums = g.add("stereo.aggregate", agg, &[cost])?;
     let wta = g.node(
         "stereo.wta",
-        st(StereoOp::Wta {
+        Wta {
             disparities: d,
             uniqueness: cfg.uniqueness,
-        }),
+        },
         &[sums],
     )?;
     let max_diff = cfg.lr_max_diff;
-    let mut disp = g.add(
-        "stereo.lr_check",
-        st(StereoOp::LrCheck { max_diff }),
-        &[wta[0], wta[1]],
-    )?;
+    let mut disp = g.add("stereo.lr_check", LrCheck { max_diff }, &[wta[0], wta[1]])?;
     if cfg.min_contrast > 0 {
         let min_contrast = cfg.min_contrast;
-        disp = g.add(
-            "stereo.texture",
-            st(StereoOp::Texture { min_contrast }),
-            &[left, disp],
-        )?;
+        disp = g.add("stereo.texture", Texture { min_contrast }, &[left, disp])?;
     }
     if cfg.median {
-        disp = g.add("stereo.median", st(StereoOp::Median3), &[disp])?;
+        disp = g.add("stereo.median", Median3, &[disp])?;
     }
     g.output(disp);
     Ok((g, left, right))

@@ -204,5 +204,5 @@ pub fn head_case(c: usize, k: usize, spread: [f32; 3]) -> (Op, Vec<HostTensor>) 
         with_gaussians: true,
         keep_logits: true,
     };
-    (Op::HeadSplat(head), vec![f, gauss, f_exp])
+    (Op::new(head), vec![f, gauss, f_exp])
 }

@@ -1,0 +1,322 @@
+//! The convolution kernels' parameters (one `#[repr(C)]` struct per WGSL `Params`,
+//! the geometry prefix shared as in shaders/conv_geom.wgsl), their weight layouts and
+//! their launches.
+
+use std::ops::Range;
+use std::sync::Arc;
+
+use bytemuck::{Pod, Zeroable};
+
+use super::schedule::{tiled_steps, TILE_OC, TILE_WEIGHTS};
+use super::{Conv, Geom};
+use crate::ops::launch::{unused, Bind, Launch, TensorDesc, WORKGROUP_SIZE};
+use crate::ops::{op_err, OpError};
+use crate::tensor::DType;
+
+/// The geometry both direct kernels' `Params` start with (`ConvGeom` of
+/// shaders/conv_geom.wgsl): input channels and axes, output channels and axes, then
+/// kernel, stride and padding per axis, padded to 16 bytes (a uniform struct member).
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct ConvGeom {
+    ic: u32,
+    i: [u32; 3],
+    oc: u32,
+    o: [u32; 3],
+    k: [u32; 3],
+    s: [u32; 3],
+    p: [u32; 3],
+    _pad: [u32; 3],
+}
+
+/// `g` with `ic` input channels and `oc` output channels (one launch's share).
+fn conv_geom(g: &Geom, ic: usize, oc: usize) -> ConvGeom {
+    let u = |a: [usize; 3]| a.map(|v| v as u32);
+    ConvGeom {
+        ic: ic as u32,
+        i: u(g.i),
+        oc: oc as u32,
+        o: u(g.o),
+        k: u(g.k),
+        s: u(g.s),
+        p: u(g.p),
+        _pad: [0; 3],
+    }
+}
+
+/// The epilogue switches of one launch: input parts or chunks after the first add
+/// onto the output, the last applies bias, residual and ReLU.
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct Epilogue {
+    accumulate: u32,
+    epilogue: u32,
+    relu: u32,
+    residual: u32,
+}
+
+/// The uniform of conv.wgsl.
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct DirectParams {
+    g: ConvGeom,
+    /// Output channels rounded up to 4 (the weights' and bias's layout).
+    oc4: u32,
+    epilogue: Epilogue,
+}
+
+/// The uniform of conv_tiled.wgsl.
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct TiledParams {
+    g: ConvGeom,
+    /// First output channel of this launch's first block, first input channel of its
+    /// chunk; blocks in this launch, threads per block.
+    oc0: u32,
+    ic0: u32,
+    blocks: u32,
+    per_block: u32,
+    epilogue: Epilogue,
+    /// Partial sums go through the f32 scratch (an f16 output).
+    partial: u32,
+}
+
+/// The uniform of pointwise.wgsl.
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct PointwiseParams {
+    oc: u32,
+    ic: u32,
+    s: u32,
+    relu: u32,
+    residual: u32,
+}
+
+fn const_bind(values: &[f32]) -> Bind {
+    Bind::Const(Arc::new(bytemuck::cast_slice(values).to_vec()))
+}
+
+impl Conv {
+    fn epilogue(&self, first: bool, last: bool) -> Epilogue {
+        Epilogue {
+            accumulate: !first as u32,
+            epilogue: last as u32,
+            relu: (last && self.relu) as u32,
+            residual: (last && self.residual) as u32,
+        }
+    }
+
+    /// A 1x1 convolution as one GEMM launch (shaders/pointwise.wgsl).
+    pub(super) fn pointwise_launch(&self, g: &Geom) -> Launch {
+        let npos = g.positions();
+        let params = PointwiseParams {
+            oc: g.oc as u32,
+            ic: g.ic as u32,
+            s: npos as u32,
+            relu: self.relu as u32,
+            residual: self.residual as u32,
+        };
+        Launch::new("pointwise.wgsl", "main", &params)
+            .bind(Bind::Input { input: 0, part: 0 })
+            .bind(Bind::Const(Arc::new(self.weight.to_bytes())))
+            .bind(self.bias_bind(0..g.oc))
+            .bind(self.residual_bind(0))
+            .bind(Bind::Output { output: 0, part: 0 })
+            .threads(g.oc.div_ceil(4) as u64 * (npos / 4) as u64)
+    }
+
+    /// Weights of input channels `ics` and output channels `ocs` as `[IC, kd, kh, kw, OC4]`
+    /// (conv.wgsl), output channels padded with zeros to a multiple of 4.
+    fn pack_direct(&self, g: &Geom, ics: Range<usize>, ocs: Range<usize>) -> Vec<f32> {
+        let taps = g.taps();
+        let oc4 = ocs.len().div_ceil(4) * 4;
+        let w = self.weight.as_f32();
+        let mut packed = vec![0.0f32; ics.len() * taps * oc4];
+        for (li, ic) in ics.clone().enumerate() {
+            for t in 0..taps {
+                for (lo, oc) in ocs.clone().enumerate() {
+                    packed[(li * taps + t) * oc4 + lo] = w[(oc * g.ic + ic) * taps + t];
+                }
+            }
+        }
+        packed
+    }
+
+    /// Weights of `blocks` blocks of [`TILE_OC`] output channels from block `b0` of
+    /// `ocs`, for input channels `ics`, as `[block, IC, kd, kh, kw, TILE_OC]`
+    /// (conv_tiled.wgsl), zero-padded to the uniform array (channels past `ocs` are 0).
+    fn pack_tiled(
+        &self,
+        g: &Geom,
+        ics: Range<usize>,
+        ocs: &Range<usize>,
+        b0: usize,
+        blocks: usize,
+    ) -> Vec<f32> {
+        let taps = g.taps();
+        let w = self.weight.as_f32();
+        let mut packed = vec![0.0f32; TILE_WEIGHTS];
+        for bl in 0..blocks {
+            for (li, ic) in ics.clone().enumerate() {
+                for t in 0..taps {
+                    let dst = ((bl * ics.len() + li) * taps + t) * TILE_OC;
+                    for lo in 0..TILE_OC {
+                        let oc = (b0 + bl) * TILE_OC + lo;
+                        if oc < ocs.len() {
+                            packed[dst + lo] = w[((ocs.start + oc) * g.ic + ic) * taps + t];
+                        }
+                    }
+                }
+            }
+        }
+        packed
+    }
+
+    /// The bias of output channels `ocs` (zeros without one), padded to a multiple of 4
+    /// (conv.wgsl reads vec4s).
+    fn bias_bind(&self, ocs: Range<usize>) -> Bind {
+        let mut bias = vec![0.0f32; ocs.len().div_ceil(4) * 4];
+        if let Some(b) = &self.bias {
+            bias[..ocs.len()].copy_from_slice(&b[ocs]);
+        }
+        const_bind(&bias)
+    }
+
+    /// Bindings 1-5 of both direct kernels: input part `pi`, the packed weights, the
+    /// bias, the residual and the output part `po`.
+    fn bind_io(&self, l: Launch, pi: usize, po: usize, packed: &[f32], bias: &Bind) -> Launch {
+        l.bind(Bind::Input { input: 0, part: pi })
+            .bind(const_bind(packed))
+            .bind(bias.clone())
+            .bind(self.residual_bind(po))
+            .bind(Bind::Output {
+                output: 0,
+                part: po,
+            })
+    }
+
+    /// The residual input's part `po`, or an unused binding without a residual.
+    fn residual_bind(&self, po: usize) -> Bind {
+        if self.residual {
+            Bind::Input { input: 1, part: po }
+        } else {
+            unused()
+        }
+    }
+
+    /// conv.wgsl: one launch per (output part, input part); later input parts add onto
+    /// the output.
+    pub(super) fn direct_launches(
+        &self,
+        g: &Geom,
+        x: &TensorDesc,
+        y: &TensorDesc,
+    ) -> Result<Vec<Launch>, OpError> {
+        if self.out == DType::F16 && !x.is_single() {
+            return op_err(format!(
+                "conv input {:?} exceeds one storage binding: an f16 output then needs an \
+                 adapter with subgroups (or --precision f32)",
+                x.shape
+            ));
+        }
+        let mut out = Vec::new();
+        for (po, ocs) in y.parts.iter().enumerate() {
+            let oc4 = ocs.len().div_ceil(4) * 4;
+            let bias = self.bias_bind(ocs.clone());
+            let n_in = x.parts.len();
+            for (pi, ics) in x.parts.iter().enumerate() {
+                let params = DirectParams {
+                    g: conv_geom(g, ics.len(), ocs.len()),
+                    oc4: oc4 as u32,
+                    epilogue: self.epilogue(pi == 0, pi + 1 == n_in),
+                };
+                let packed = self.pack_direct(g, ics.clone(), ocs.clone());
+                let threads = (oc4 / 4) as u64 * (g.o[0] * g.o[1] * g.o[2].div_ceil(4)) as u64;
+                let launch = Launch::new("conv.wgsl", "main", &params);
+                out.push(
+                    self.bind_io(launch, pi, po, &packed, &bias)
+                        .threads(threads),
+                );
+            }
+        }
+        Ok(out)
+    }
+
+    /// conv_tiled.wgsl `entry`: one launch per (output part, [`tiled_steps`]).
+    #[allow(clippy::too_many_arguments)]
+    pub(super) fn tiled_launches(
+        &self,
+        g: &Geom,
+        entry: &'static str,
+        aligned: bool,
+        flat: bool,
+        x: &TensorDesc,
+        y: &TensorDesc,
+        scratch_desc: Option<&TensorDesc>,
+    ) -> Result<Vec<Launch>, OpError> {
+        // A 1x1 stride-1 conv sees the spatial axes as one.
+        let flattened;
+        let g = if flat {
+            let n = g.positions();
+            flattened = Geom {
+                i: [1, 1, n],
+                o: [1, 1, n],
+                ..*g
+            };
+            &flattened
+        } else {
+            g
+        };
+        let positions = g.o[0] * g.o[1] * g.o[2].div_ceil(4);
+        let per_block = positions.next_multiple_of(WORKGROUP_SIZE as usize);
+        // An f16 output keeps one block's partial sums in the f32 scratch (output 1).
+        let partial = self.out == DType::F16;
+        let scratch = if partial {
+            Bind::Output { output: 1, part: 0 }
+        } else {
+            unused()
+        };
+        let chunked = x.parts.len() > 1 || super::schedule::overflows(g.ic, g.taps());
+        if let Some(d) = scratch_desc.filter(|_| chunked) {
+            let outputs: usize = y.shape[1..].iter().product();
+            if !d.is_single() || d.numel() < TILE_OC * outputs {
+                return op_err(format!(
+                    "conv to f16 {:?}: its partial sums need an f32 scratch of 16 channels \
+                     in one storage binding",
+                    y.shape
+                ));
+            }
+        }
+        let mut out = Vec::new();
+        for (po, ocs) in y.parts.iter().enumerate() {
+            let bias = self.bias_bind(ocs.clone());
+            let n_blocks = ocs.len().div_ceil(TILE_OC);
+            for st in tiled_steps(n_blocks, &x.parts, g.taps(), partial) {
+                let part_start = x.parts[st.part].start;
+                let ics = part_start + st.ic0..part_start + st.ic0 + st.ics;
+                let packed = self.pack_tiled(g, ics, ocs, st.block0, st.blocks);
+                let params = TiledParams {
+                    g: conv_geom(g, st.ics, ocs.len()),
+                    oc0: (st.block0 * TILE_OC) as u32,
+                    ic0: st.ic0 as u32,
+                    blocks: st.blocks as u32,
+                    per_block: per_block as u32,
+                    epilogue: self.epilogue(st.first, st.last),
+                    partial: partial as u32,
+                };
+                let launch = Launch::new("conv_tiled.wgsl", entry, &params);
+                out.push(
+                    self.bind_io(launch, st.part, po, &packed, &bias)
+                        .bind(Bind::Input {
+                            input: 0,
+                            part: st.part,
+                        })
+                        .bind(scratch.clone())
+                        .constant("ALIGNED", aligned as u8 as f64)
+                        .threads((st.blocks * per_block) as u64),
+                );
+            }
+        }
+        Ok(out)
+    }
+}
