@@ -11,9 +11,10 @@ use sphere::graph::gpu::GpuExecutor;
 use sphere::graph::GraphError;
 use sphere::ops::conv::Conv;
 use sphere::ops::elementwise::{BinaryOp, ChannelAffine, UnaryOp};
+use sphere::ops::launch::{DeviceCaps, Launch, TensorDesc};
 use sphere::ops::matmul::{Linear, MatMul};
 use sphere::ops::reduce::Softmax;
-use sphere::ops::Op;
+use sphere::ops::{InputMeta, Op, OpError, OpKernel, OutputMeta};
 use sphere::selfcheck::{self, random_tensor, random_values};
 use sphere::tensor::TensorData;
 use sphere::{DType, Graph, HostTensor};
@@ -346,4 +347,55 @@ fn upload_and_download_every_dtype() {
         let back = exec.run(&[(x, &t)]).unwrap().remove(0);
         assert_eq!(back, t, "{:?} round trip", t.dtype());
     }
+}
+
+/// An op defined outside the crate, as every op is: one type implementing `OpKernel`.
+/// Its launch hands unary.wgsl two parameter words where the shader declares one.
+#[derive(Debug)]
+struct WrongParams;
+
+impl OpKernel for WrongParams {
+    fn name(&self) -> &'static str {
+        "wrong_params"
+    }
+    fn infer(&self, ins: &[InputMeta]) -> Result<Vec<OutputMeta>, OpError> {
+        Ok(vec![(ins[0].0.to_vec(), DType::F32)])
+    }
+    fn cpu(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
+        vec![ins[0].clone()]
+    }
+    fn launches(
+        &self,
+        ins: &[TensorDesc],
+        _: &[TensorDesc],
+        _: DeviceCaps,
+    ) -> Result<Vec<Launch>, OpError> {
+        let n = ins[0].numel() as u32;
+        Ok(vec![Launch::new("unary.wgsl", "main", &[n, 0u32])
+            .inputs(0..1)
+            .outputs(0..1)
+            .threads(n as u64)])
+    }
+}
+
+#[test]
+fn kernel_params_of_the_wrong_size_fail_the_build_naming_the_kernel() {
+    let mut g = Graph::new();
+    let x = g.input("x", &[8], DType::F32);
+    let y = g.add("odd.op", WrongParams, &[x]).unwrap();
+    g.output(y);
+    // The cpu backend runs the reference; the GPU refuses the launch.
+    assert!(CpuExecutor::new(g.clone()).is_ok());
+    let err = GpuExecutor::new(ctx(), g)
+        .err()
+        .expect("a wrong-size params struct must be refused")
+        .to_string();
+    println!("{err}");
+    assert!(
+        err.contains("odd.op")
+            && err.contains("unary.wgsl:main")
+            && err.contains("8 bytes")
+            && err.contains("4 bytes"),
+        "{err}"
+    );
 }

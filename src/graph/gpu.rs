@@ -1,22 +1,23 @@
 //! The GPU executor: plans buffers once, builds every bind group once, and replays
 //! the whole graph as one command stream per run (one compute pass per node, with
 //! timestamp queries around it when the adapter supports them).
+//!
+//! Building is four pieces, each its own module: storage planning (`storage`, pure),
+//! launch resolution (`dispatch`, pure), buffers and bind groups (`bind`) and GPU
+//! timing (`profile::GpuTimer`).
 
-use std::collections::HashMap;
 use std::sync::{mpsc, Arc};
 
-use wgpu::util::DeviceExt;
-
-use super::planner::{self, MemoryPlan};
-use super::profile::{NodeTime, Profile};
-use super::{Graph, GraphError, ValueId, ValueKind};
-use crate::gpu::{shaders, GpuContext, GpuError};
-use crate::ops::launch::{split_rows, uniform_bytes, Bind, Launch, TensorDesc, WORKGROUP_SIZE};
+use super::bind::{Binder, Buffers};
+use super::dispatch::{self, DeviceLimits};
+use super::planner::MemoryPlan;
+use super::profile::{pass_seconds, GpuTimer, NodeTime, Profile};
+use super::storage::{self, part_of};
+use super::{Graph, GraphError, ValueId};
+use crate::gpu::{GpuContext, GpuError};
+use crate::ops::launch::TensorDesc;
 use crate::ops::OpError;
-use crate::tensor::{DType, HostTensor};
-
-/// wgpu allows at most this many queries in one query set.
-const MAX_QUERIES_PER_SET: usize = 4096;
+use crate::tensor::HostTensor;
 
 struct Dispatch {
     pipeline: Arc<wgpu::ComputePipeline>,
@@ -30,76 +31,17 @@ struct Step {
     flops: u64,
 }
 
-/// Where the data of one part of a value lives.
-#[derive(Clone, Copy)]
-enum Loc {
-    Slot(usize),
-    Const(usize),
-}
-
-struct Timestamps {
-    sets: Vec<wgpu::QuerySet>,
-    resolve: Vec<wgpu::Buffer>,
-    readback: Vec<wgpu::Buffer>,
-}
-
 pub struct GpuExecutor {
     ctx: Arc<GpuContext>,
     graph: Graph,
     descs: Vec<TensorDesc>,
     plan: MemoryPlan,
-    slots: Vec<wgpu::Buffer>,
-    consts: Vec<wgpu::Buffer>,
-    const_bytes: u64,
-    locs: HashMap<(ValueId, usize), Loc>,
+    buffers: Buffers,
     steps: Vec<Step>,
     readback: Vec<(ValueId, Vec<wgpu::Buffer>)>,
-    timestamps: Option<Timestamps>,
+    timer: Option<GpuTimer>,
     poison: Option<u32>,
     profile: Option<Profile>,
-}
-
-fn part_bytes(d: &TensorDesc, part: usize) -> u64 {
-    let n = d.parts[part].len() * d.row_len();
-    ((n * d.dtype.size()) as u64).div_ceil(4).max(1) * 4
-}
-
-/// The bindings of a launch that hold f16 tensors, checked against the `#dtype`
-/// bindings of its shader: an f16 tensor where a kernel reads f32 is a graph bug.
-fn half_bindings(
-    l: &Launch,
-    inputs: &[ValueId],
-    outputs: &[ValueId],
-    descs: &[TensorDesc],
-) -> Result<Vec<u32>, String> {
-    let mut half = Vec::new();
-    for (i, b) in l.binds.iter().enumerate() {
-        let v = match b {
-            Bind::Input { input, .. } => inputs[*input],
-            Bind::Output { output, .. } => outputs[*output],
-            Bind::Const(_) => continue,
-        };
-        if descs[v.0].dtype == DType::F16 {
-            half.push(i as u32 + 1);
-        }
-    }
-    if !half.is_empty() {
-        let generic = shaders::dtype_bindings(l.shader).map_err(|e| e.to_string())?;
-        if let Some(b) = half.iter().find(|b| !generic.contains(b)) {
-            return Err(format!(
-                "{}: binding {b} holds an f16 tensor but the kernel reads it as f32",
-                l.shader
-            ));
-        }
-    }
-    Ok(half)
-}
-
-fn op_error(graph: &Graph, node: usize, msg: impl Into<String>) -> GraphError {
-    GraphError::Op {
-        node: graph.nodes[node].name.clone(),
-        source: OpError(msg.into()),
-    }
 }
 
 impl GpuExecutor {
@@ -121,223 +63,13 @@ impl GpuExecutor {
     fn build(ctx: &Arc<GpuContext>, graph: Graph) -> Result<Self, GraphError> {
         let order = graph.topo_order()?;
         let device = &ctx.device;
-        let max_binding = ctx.max_binding();
-
-        let mut descs = Vec::with_capacity(graph.values.len());
-        for v in &graph.values {
-            let parts = split_rows(&v.shape, v.dtype, max_binding).ok_or_else(|| {
-                GraphError::Gpu(GpuError::Validation(format!(
-                    "value {:?} of shape {:?}: one row along its first axis exceeds the \
-                     device's largest storage binding ({max_binding} bytes)",
-                    v.name, v.shape
-                )))
-            })?;
-            descs.push(TensorDesc {
-                shape: v.shape.clone(),
-                dtype: v.dtype,
-                parts,
-            });
-        }
-
-        let plan = planner::plan(&graph, &order, |v| {
-            (0..descs[v.0].parts.len())
-                .map(|p| part_bytes(&descs[v.0], p))
-                .collect()
-        });
-        // Refuse what the device cannot hold before allocating anything: wgpu would
-        // otherwise report it as an uncaptured error (a panic).
-        let total: u64 = plan.planned_bytes();
-        if let Some(&big) = plan.slot_bytes.iter().max() {
-            if big > ctx.limits.max_buffer_size {
-                return Err(GraphError::Gpu(GpuError::Validation(format!(
-                    "a buffer of {big} bytes exceeds the device's max_buffer_size of {} bytes",
-                    ctx.limits.max_buffer_size
-                ))));
-            }
-        }
-        if let Some(budget) = ctx.memory_budget {
-            if total > budget {
-                return Err(GraphError::Gpu(GpuError::Validation(format!(
-                    "the graph needs {total} bytes of activations, more than the {budget} bytes \
-                     allowed (GpuOptions::memory_budget / SPHERE_MAX_DEVICE_BYTES)"
-                ))));
-            }
-        }
-        let usage = wgpu::BufferUsages::STORAGE
-            | wgpu::BufferUsages::COPY_DST
-            | wgpu::BufferUsages::COPY_SRC;
-        let slots: Vec<wgpu::Buffer> = plan
-            .slot_bytes
-            .iter()
-            .enumerate()
-            .map(|(i, &size)| {
-                device.create_buffer(&wgpu::BufferDescriptor {
-                    label: Some(&format!("slot{i}")),
-                    size,
-                    usage,
-                    mapped_at_creation: false,
-                })
-            })
-            .collect();
-        let mut locs = HashMap::new();
-        for (r, req) in plan.requests.iter().enumerate() {
-            locs.insert((req.value, req.part), Loc::Slot(plan.slot_of[r]));
-        }
-
-        // Constant values of the graph, uploaded part by part.
-        let mut consts = Vec::new();
-        let mut const_bytes = 0u64;
-        for (i, v) in graph.values.iter().enumerate() {
-            if let ValueKind::Const(t) = &v.kind {
-                let bytes = t.to_bytes();
-                let d = &descs[i];
-                let row = d.row_len() * d.dtype.size();
-                for (p, rows) in d.parts.iter().enumerate() {
-                    let mut chunk = bytes[rows.start * row..rows.end * row].to_vec();
-                    chunk.resize(part_bytes(d, p) as usize, 0);
-                    const_bytes += chunk.len() as u64;
-                    consts.push(upload(device, &v.name, &chunk));
-                    locs.insert((ValueId(i), p), Loc::Const(consts.len() - 1));
-                }
-            }
-        }
-
-        // Launches of every node, resolved to buffers and bind groups.
-        // Ops share constant data between their launches by cloning one Arc; dedupe by
-        // pointer, keeping every Arc alive until the build ends so no address is reused.
-        let mut op_consts: HashMap<*const Vec<u8>, usize> = HashMap::new();
-        let mut keep_alive: Vec<Arc<Vec<u8>>> = Vec::new();
-        let mut steps = Vec::with_capacity(order.len());
-        for &n in &order {
-            let node = &graph.nodes[n];
-            let ins: Vec<TensorDesc> = node.inputs.iter().map(|v| descs[v.0].clone()).collect();
-            let outs: Vec<TensorDesc> = node.outputs.iter().map(|v| descs[v.0].clone()).collect();
-            let launches = node
-                .op
-                .launches(&ins, &outs, ctx.caps())
-                .map_err(|source| GraphError::Op {
-                    node: node.name.clone(),
-                    source,
-                })?;
-            let mut dispatches = Vec::new();
-            for l in launches {
-                let groups64 = l.threads.div_ceil(WORKGROUP_SIZE as u64);
-                if groups64 == 0 {
-                    continue;
-                }
-                let max_dim = ctx.limits.max_compute_workgroups_per_dimension as u64;
-                let gx = groups64.min(max_dim);
-                let gy = groups64.div_ceil(gx);
-                if gy > max_dim {
-                    return Err(op_error(
-                        &graph,
-                        n,
-                        format!("{} threads is too many for one launch", l.threads),
-                    ));
-                }
-                let half = half_bindings(&l, &node.inputs, &node.outputs, &descs)
-                    .map_err(|e| op_error(&graph, n, e))?;
-                if !half.is_empty() && !ctx.features.contains(wgpu::Features::SHADER_F16) {
-                    return Err(op_error(
-                        &graph,
-                        n,
-                        "f16 storage needs an adapter with SHADER_F16 (use --precision f32)",
-                    ));
-                }
-                let kernel = ctx
-                    .pipelines
-                    .get(
-                        device,
-                        l.shader,
-                        l.entry,
-                        &l.constants,
-                        &half,
-                        l.params.len(),
-                    )
-                    .map_err(|e| op_error(&graph, n, e.to_string()))?;
-                let uniform = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                    label: Some("params"),
-                    contents: &uniform_bytes(&l.params),
-                    usage: wgpu::BufferUsages::UNIFORM,
-                });
-                let mut resources: Vec<(Loc, u64)> = Vec::new();
-                for (bi, b) in l.binds.iter().enumerate() {
-                    let (buffer_loc, size) = match b {
-                        Bind::Input { input, part } => {
-                            let v = node.inputs[*input];
-                            (locs[&(v, *part)], part_bytes(&descs[v.0], *part))
-                        }
-                        Bind::Output { output, part } => {
-                            let v = node.outputs[*output];
-                            (locs[&(v, *part)], part_bytes(&descs[v.0], *part))
-                        }
-                        Bind::Const(data) => {
-                            let key = Arc::as_ptr(data);
-                            keep_alive.push(data.clone());
-                            let idx = *op_consts.entry(key).or_insert_with(|| {
-                                let mut bytes = (**data).clone();
-                                bytes.resize(bytes.len().div_ceil(16).max(1) * 16, 0);
-                                const_bytes += bytes.len() as u64;
-                                consts.push(upload(device, &node.name, &bytes));
-                                consts.len() - 1
-                            });
-                            (Loc::Const(idx), consts[idx].size())
-                        }
-                    };
-                    let limit = if kernel.uniform_bindings.contains(&(bi as u32 + 1)) {
-                        ctx.limits.max_uniform_buffer_binding_size
-                    } else {
-                        max_binding
-                    };
-                    if size > limit {
-                        return Err(op_error(
-                            &graph,
-                            n,
-                            format!(
-                                "a binding of {size} bytes exceeds the device limit of {limit}"
-                            ),
-                        ));
-                    }
-                    resources.push((buffer_loc, size));
-                }
-                let mut entries = vec![wgpu::BindGroupEntry {
-                    binding: 0,
-                    resource: uniform.as_entire_binding(),
-                }];
-                for (i, (loc, size)) in resources.iter().enumerate() {
-                    let buffer = match *loc {
-                        Loc::Slot(s) => &slots[s],
-                        Loc::Const(c) => &consts[c],
-                    };
-                    entries.push(wgpu::BindGroupEntry {
-                        binding: i as u32 + 1,
-                        resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
-                            buffer,
-                            offset: 0,
-                            size: std::num::NonZeroU64::new(*size),
-                        }),
-                    });
-                }
-                let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
-                    label: Some(&node.name),
-                    layout: &kernel.layout,
-                    entries: &entries,
-                });
-                dispatches.push(Dispatch {
-                    pipeline: kernel.pipeline,
-                    bind_group,
-                    groups: (gx as u32, gy as u32),
-                });
-            }
-            let in_shapes: Vec<&[usize]> = ins.iter().map(|d| d.shape.as_slice()).collect();
-            let out_shapes: Vec<&[usize]> = outs.iter().map(|d| d.shape.as_slice()).collect();
-            steps.push(Step {
-                node: n,
-                dispatches,
-                flops: node.op.flops(&in_shapes, &out_shapes),
-            });
-        }
-
+        let descs = storage::describe(&graph, ctx.max_binding())?;
+        let plan = storage::plan(&graph, &order, &descs);
+        // Refuse what the device cannot hold before allocating anything.
+        storage::check_fits(&plan, ctx.limits.max_buffer_size, ctx.memory_budget)?;
+        let resolved = dispatch::resolve(&graph, &order, &descs, DeviceLimits::of(ctx))?;
+        let mut buffers = Buffers::new(device, &graph, &descs, &plan);
+        let steps = Self::prepare(ctx, &graph, &descs, &mut buffers, resolved)?;
         let readback = graph
             .outputs
             .iter()
@@ -347,7 +79,7 @@ impl GpuExecutor {
                     .map(|p| {
                         device.create_buffer(&wgpu::BufferDescriptor {
                             label: Some("readback"),
-                            size: part_bytes(d, p),
+                            size: storage::part_bytes(d, p),
                             usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
                             mapped_at_creation: false,
                         })
@@ -356,25 +88,74 @@ impl GpuExecutor {
                 (v, bufs)
             })
             .collect();
-
-        let timestamps = ctx
+        let timer = ctx
             .has_timestamps()
-            .then(|| make_timestamps(device, steps.len()));
+            .then(|| GpuTimer::new(device, steps.len()));
         Ok(Self {
             ctx: ctx.clone(),
             graph,
             descs,
             plan,
-            slots,
-            consts,
-            const_bytes,
-            locs,
+            buffers,
             steps,
             readback,
-            timestamps,
+            timer,
             poison: None,
             profile: None,
         })
+    }
+
+    /// The pipelines and bind groups of every resolved launch.
+    fn prepare(
+        ctx: &GpuContext,
+        graph: &Graph,
+        descs: &[TensorDesc],
+        buffers: &mut Buffers,
+        resolved: Vec<dispatch::NodeLaunches>,
+    ) -> Result<Vec<Step>, GraphError> {
+        let device = &ctx.device;
+        let mut binder = Binder::new(
+            device,
+            buffers,
+            ctx.max_binding(),
+            ctx.limits.max_uniform_buffer_binding_size,
+        );
+        resolved
+            .into_iter()
+            .map(|nl| {
+                let node = &graph.nodes[nl.node];
+                let err = |source: OpError| GraphError::Op {
+                    node: node.name.clone(),
+                    source,
+                };
+                let mut dispatches = Vec::with_capacity(nl.launches.len());
+                for r in nl.launches {
+                    let l = &r.launch;
+                    let kernel = ctx
+                        .pipelines
+                        .get(
+                            device,
+                            l.shader,
+                            l.entry,
+                            &l.constants,
+                            &r.half,
+                            l.params.len(),
+                        )
+                        .map_err(|e| err(OpError(e.to_string())))?;
+                    let bind_group = binder.bind_group(node, descs, &kernel, l).map_err(err)?;
+                    dispatches.push(Dispatch {
+                        pipeline: kernel.pipeline,
+                        bind_group,
+                        groups: r.groups,
+                    });
+                }
+                Ok(Step {
+                    node: nl.node,
+                    dispatches,
+                    flops: nl.flops,
+                })
+            })
+            .collect()
     }
 
     /// Fill every activation buffer with this bit pattern before each run, so a kernel
@@ -386,9 +167,9 @@ impl GpuExecutor {
     /// Turns per-node timestamps off (one compute pass for the whole run) or back on.
     pub fn set_profiling(&mut self, on: bool) {
         if !on {
-            self.timestamps = None;
-        } else if self.timestamps.is_none() && self.ctx.has_timestamps() {
-            self.timestamps = Some(make_timestamps(&self.ctx.device, self.steps.len()));
+            self.timer = None;
+        } else if self.timer.is_none() && self.ctx.has_timestamps() {
+            self.timer = Some(GpuTimer::new(&self.ctx.device, self.steps.len()));
         }
     }
 
@@ -402,7 +183,7 @@ impl GpuExecutor {
 
     /// Bytes of constants (weights) on the device.
     pub fn const_bytes(&self) -> u64 {
-        self.const_bytes
+        self.buffers.const_bytes
     }
 
     /// Number of dispatches one run records.
@@ -412,13 +193,6 @@ impl GpuExecutor {
 
     pub fn profile(&self) -> Option<&Profile> {
         self.profile.as_ref()
-    }
-
-    fn buffer(&self, v: ValueId, part: usize) -> &wgpu::Buffer {
-        match self.locs[&(v, part)] {
-            Loc::Slot(s) => &self.slots[s],
-            Loc::Const(c) => &self.consts[c],
-        }
     }
 
     /// Runs the graph once; returns its outputs in `graph.outputs` order.
@@ -443,7 +217,7 @@ impl GpuExecutor {
     ) -> Result<Vec<HostTensor>, GraphError> {
         let queue = &self.ctx.queue;
         if let Some(bits) = self.poison {
-            for slot in &self.slots {
+            for slot in self.buffers.slots() {
                 let words = vec![bits; (slot.size() / 4) as usize];
                 queue.write_buffer(slot, 0, bytemuck::cast_slice(&words));
             }
@@ -452,11 +226,8 @@ impl GpuExecutor {
             let id = *id;
             let d = &self.descs[id.0];
             let bytes = t.to_bytes();
-            let row = d.row_len() * d.dtype.size();
-            for (p, rows) in d.parts.iter().enumerate() {
-                let mut chunk = bytes[rows.start * row..rows.end * row].to_vec();
-                chunk.resize(part_bytes(d, p) as usize, 0);
-                queue.write_buffer(self.buffer(id, p), 0, &chunk);
+            for p in 0..d.parts.len() {
+                queue.write_buffer(self.buffers.buffer(id, p), 0, &part_of(&bytes, d, p));
             }
         }
 
@@ -464,33 +235,16 @@ impl GpuExecutor {
             .ctx
             .device
             .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("run") });
-        match &self.timestamps {
-            Some(ts) => {
+        match &self.timer {
+            Some(timer) => {
                 for (i, step) in self.steps.iter().enumerate() {
-                    let set = &ts.sets[i * 2 / MAX_QUERIES_PER_SET];
-                    let q = ((i * 2) % MAX_QUERIES_PER_SET) as u32;
                     let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
                         label: Some(&self.graph.nodes[step.node].name),
-                        timestamp_writes: Some(wgpu::ComputePassTimestampWrites {
-                            query_set: set,
-                            beginning_of_pass_write_index: Some(q),
-                            end_of_pass_write_index: Some(q + 1),
-                        }),
+                        timestamp_writes: Some(timer.writes(i)),
                     });
                     record(&mut pass, step);
                 }
-                for (k, set) in ts.sets.iter().enumerate() {
-                    let count =
-                        (self.steps.len() * 2 - k * MAX_QUERIES_PER_SET).min(MAX_QUERIES_PER_SET);
-                    encoder.resolve_query_set(set, 0..count as u32, &ts.resolve[k], 0);
-                    encoder.copy_buffer_to_buffer(
-                        &ts.resolve[k],
-                        0,
-                        &ts.readback[k],
-                        0,
-                        ts.resolve[k].size(),
-                    );
-                }
+                timer.resolve(&mut encoder);
             }
             None => {
                 let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
@@ -504,14 +258,14 @@ impl GpuExecutor {
         }
         for (v, bufs) in &self.readback {
             for (p, dst) in bufs.iter().enumerate() {
-                encoder.copy_buffer_to_buffer(self.buffer(*v, p), 0, dst, 0, dst.size());
+                encoder.copy_buffer_to_buffer(self.buffers.buffer(*v, p), 0, dst, 0, dst.size());
             }
         }
         queue.submit([encoder.finish()]);
 
         let mut to_map: Vec<&wgpu::Buffer> = self.readback.iter().flat_map(|(_, b)| b).collect();
-        if let Some(ts) = &self.timestamps {
-            to_map.extend(ts.readback.iter());
+        if let Some(timer) = &self.timer {
+            to_map.extend(timer.readback());
         }
         let mapped = map_all(&self.ctx.device, &to_map)?;
 
@@ -527,23 +281,19 @@ impl GpuExecutor {
             }
             outputs.push(HostTensor::from_bytes(&d.shape, d.dtype, &bytes));
         }
-        if self.timestamps.is_some() {
-            let ticks: Vec<u64> = mapped[next..]
-                .iter()
-                .flat_map(|b| bytemuck::pod_collect_to_vec::<u8, u64>(b))
-                .collect();
+        if self.timer.is_some() {
             let period = self.ctx.queue.get_timestamp_period() as f64;
+            let seconds = pass_seconds(&mapped[next..], self.steps.len(), period);
             let nodes = self
                 .steps
                 .iter()
-                .enumerate()
-                .map(|(i, s)| {
+                .zip(seconds)
+                .map(|(s, seconds)| {
                     let node = &self.graph.nodes[s.node];
-                    let dt = ticks[2 * i + 1].saturating_sub(ticks[2 * i]);
                     NodeTime {
                         name: node.name.clone(),
                         kind: node.op.kind(),
-                        seconds: dt as f64 * period * 1e-9,
+                        seconds,
                         flops: s.flops,
                     }
                 })
@@ -563,50 +313,6 @@ fn record(pass: &mut wgpu::ComputePass<'_>, step: &Step) {
         pass.set_bind_group(0, &d.bind_group, &[]);
         pass.dispatch_workgroups(d.groups.0, d.groups.1, 1);
     }
-}
-
-fn upload(device: &wgpu::Device, label: &str, bytes: &[u8]) -> wgpu::Buffer {
-    device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-        label: Some(label),
-        contents: bytes,
-        // Some kernels read their constants as a uniform array (conv_tiled.wgsl).
-        usage: wgpu::BufferUsages::STORAGE
-            | wgpu::BufferUsages::UNIFORM
-            | wgpu::BufferUsages::COPY_SRC,
-    })
-}
-
-fn make_timestamps(device: &wgpu::Device, steps: usize) -> Timestamps {
-    let total = (steps * 2).max(2);
-    let mut ts = Timestamps {
-        sets: Vec::new(),
-        resolve: Vec::new(),
-        readback: Vec::new(),
-    };
-    for start in (0..total).step_by(MAX_QUERIES_PER_SET) {
-        let count = (total - start).min(MAX_QUERIES_PER_SET);
-        ts.sets
-            .push(device.create_query_set(&wgpu::QuerySetDescriptor {
-                label: Some("node times"),
-                ty: wgpu::QueryType::Timestamp,
-                count: count as u32,
-            }));
-        ts.resolve
-            .push(device.create_buffer(&wgpu::BufferDescriptor {
-                label: Some("timestamps"),
-                size: count as u64 * 8,
-                usage: wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
-                mapped_at_creation: false,
-            }));
-        ts.readback
-            .push(device.create_buffer(&wgpu::BufferDescriptor {
-                label: Some("timestamps readback"),
-                size: count as u64 * 8,
-                usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-                mapped_at_creation: false,
-            }));
-    }
-    ts
 }
 
 /// Maps buffers for reading, waits, and copies their contents out.

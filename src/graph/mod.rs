@@ -1,10 +1,13 @@
 //! Operator graphs: a builder with shape inference, a topological order, a memory
 //! plan, and two executors (GPU and CPU) that run the same graph.
 
+mod bind;
 pub mod cpu;
+pub mod dispatch;
 pub mod gpu;
 pub mod planner;
 pub mod profile;
+pub mod storage;
 
 use std::sync::Arc;
 

@@ -55,3 +55,129 @@ impl Profile {
         s
     }
 }
+
+/// wgpu allows at most this many queries in one query set.
+const MAX_QUERIES_PER_SET: usize = 4096;
+
+/// GPU timestamps around every compute pass of a run (one pass a node): query sets,
+/// their resolve buffers and the mappable copies the executor reads back.
+pub struct GpuTimer {
+    sets: Vec<wgpu::QuerySet>,
+    resolve: Vec<wgpu::Buffer>,
+    readback: Vec<wgpu::Buffer>,
+    passes: usize,
+}
+
+impl GpuTimer {
+    /// Timestamps for `passes` compute passes (two queries each).
+    pub fn new(device: &wgpu::Device, passes: usize) -> Self {
+        let total = (passes * 2).max(2);
+        let mut t = Self {
+            sets: Vec::new(),
+            resolve: Vec::new(),
+            readback: Vec::new(),
+            passes,
+        };
+        for start in (0..total).step_by(MAX_QUERIES_PER_SET) {
+            let count = (total - start).min(MAX_QUERIES_PER_SET);
+            t.sets
+                .push(device.create_query_set(&wgpu::QuerySetDescriptor {
+                    label: Some("node times"),
+                    ty: wgpu::QueryType::Timestamp,
+                    count: count as u32,
+                }));
+            t.resolve
+                .push(device.create_buffer(&wgpu::BufferDescriptor {
+                    label: Some("timestamps"),
+                    size: count as u64 * 8,
+                    usage: wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
+                    mapped_at_creation: false,
+                }));
+            t.readback
+                .push(device.create_buffer(&wgpu::BufferDescriptor {
+                    label: Some("timestamps readback"),
+                    size: count as u64 * 8,
+                    usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+                    mapped_at_creation: false,
+                }));
+        }
+        t
+    }
+
+    /// The timestamp writes at the start and end of pass `pass`.
+    pub fn writes(&self, pass: usize) -> wgpu::ComputePassTimestampWrites<'_> {
+        let q = ((pass * 2) % MAX_QUERIES_PER_SET) as u32;
+        wgpu::ComputePassTimestampWrites {
+            query_set: &self.sets[pass * 2 / MAX_QUERIES_PER_SET],
+            beginning_of_pass_write_index: Some(q),
+            end_of_pass_write_index: Some(q + 1),
+        }
+    }
+
+    /// Resolves every query and copies it to the readback buffers.
+    pub fn resolve(&self, encoder: &mut wgpu::CommandEncoder) {
+        for (k, set) in self.sets.iter().enumerate() {
+            let count = (self.passes * 2 - k * MAX_QUERIES_PER_SET).min(MAX_QUERIES_PER_SET);
+            encoder.resolve_query_set(set, 0..count as u32, &self.resolve[k], 0);
+            encoder.copy_buffer_to_buffer(
+                &self.resolve[k],
+                0,
+                &self.readback[k],
+                0,
+                self.resolve[k].size(),
+            );
+        }
+    }
+
+    /// The buffers to map after the run, in order.
+    pub fn readback(&self) -> &[wgpu::Buffer] {
+        &self.readback
+    }
+}
+
+/// Seconds of each pass from the mapped readback bytes (begin and end ticks a pass)
+/// and the queue's timestamp period in nanoseconds a tick.
+pub fn pass_seconds(mapped: &[Vec<u8>], passes: usize, period_ns: f64) -> Vec<f64> {
+    let ticks: Vec<u64> = mapped
+        .iter()
+        .flat_map(|b| bytemuck::pod_collect_to_vec::<u8, u64>(b))
+        .collect();
+    (0..passes)
+        .map(|i| ticks[2 * i + 1].saturating_sub(ticks[2 * i]) as f64 * period_ns * 1e-9)
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pass_times_come_from_tick_pairs() {
+        let ticks: Vec<u64> = vec![100, 300, 300, 250, 1000, 1500];
+        let mapped = vec![bytemuck::cast_slice(&ticks).to_vec()];
+        // A pass whose end reads before its start (a reset counter) counts as 0.
+        let got = pass_seconds(&mapped, 3, 2.0);
+        for (g, want) in got.iter().zip([400e-9, 0.0, 1000e-9]) {
+            assert!((g - want).abs() < 1e-15, "{got:?}");
+        }
+    }
+
+    #[test]
+    fn the_table_lists_every_node_and_the_total() {
+        let p = Profile {
+            nodes: vec![NodeTime {
+                name: "conv".into(),
+                kind: "conv3d",
+                seconds: 0.002,
+                flops: 4_000_000,
+            }],
+            source: "gpu timestamps",
+        };
+        let t = p.table();
+        assert!(
+            t.contains("conv3d") && t.contains("2.000") && t.contains("100.0%"),
+            "{t}"
+        );
+        assert!(t.contains("(gpu timestamps)"), "{t}");
+    }
+}

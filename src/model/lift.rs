@@ -6,7 +6,6 @@ use super::config::{Config, IMAGE_STRIDE, ORIGIN};
 use crate::graph::{GraphError, ValueId};
 use crate::ops::conv::Conv;
 use crate::ops::lift::Lift;
-
 use crate::tensor::HostTensor;
 
 /// `features [T, C, Hf, Wf]`, `projections [T, 16]` -> `(F_lift [C, X, Y, Z], fov_mask)`.

@@ -1,0 +1,227 @@
+//! The GPU executor's buffers and bind groups: the slots of the storage plan, the
+//! graph's constants, the ops' constant data (uploaded once, shared between launches
+//! by pointer), and one bind group per launch, its bindings checked against the
+//! device's size limits.
+
+use std::collections::HashMap;
+use std::sync::Arc;
+
+use wgpu::util::DeviceExt;
+
+use super::planner::MemoryPlan;
+use super::storage::{part_bytes, part_of};
+use super::{Graph, Node, ValueId, ValueKind};
+use crate::gpu::pipelines::Kernel;
+use crate::ops::launch::{uniform_bytes, Bind, Launch, TensorDesc};
+use crate::ops::{op_err, OpError};
+
+/// Where the data of one part of a value lives.
+#[derive(Clone, Copy)]
+enum Loc {
+    Slot(usize),
+    Const(usize),
+}
+
+/// Every buffer a run binds, and where each value part lives.
+pub struct Buffers {
+    slots: Vec<wgpu::Buffer>,
+    consts: Vec<wgpu::Buffer>,
+    /// Bytes of constants (weights) on the device.
+    pub const_bytes: u64,
+    locs: HashMap<(ValueId, usize), Loc>,
+}
+
+fn upload(device: &wgpu::Device, label: &str, bytes: &[u8]) -> wgpu::Buffer {
+    device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+        label: Some(label),
+        contents: bytes,
+        // Some kernels read their constants as a uniform array (conv_tiled.wgsl).
+        usage: wgpu::BufferUsages::STORAGE
+            | wgpu::BufferUsages::UNIFORM
+            | wgpu::BufferUsages::COPY_SRC,
+    })
+}
+
+impl Buffers {
+    /// Allocates the plan's slots and uploads the graph's constant values.
+    pub fn new(
+        device: &wgpu::Device,
+        graph: &Graph,
+        descs: &[TensorDesc],
+        plan: &MemoryPlan,
+    ) -> Self {
+        let usage = wgpu::BufferUsages::STORAGE
+            | wgpu::BufferUsages::COPY_DST
+            | wgpu::BufferUsages::COPY_SRC;
+        let slots = plan
+            .slot_bytes
+            .iter()
+            .enumerate()
+            .map(|(i, &size)| {
+                device.create_buffer(&wgpu::BufferDescriptor {
+                    label: Some(&format!("slot{i}")),
+                    size,
+                    usage,
+                    mapped_at_creation: false,
+                })
+            })
+            .collect();
+        let mut b = Self {
+            slots,
+            consts: Vec::new(),
+            const_bytes: 0,
+            locs: HashMap::new(),
+        };
+        for (r, req) in plan.requests.iter().enumerate() {
+            b.locs
+                .insert((req.value, req.part), Loc::Slot(plan.slot_of[r]));
+        }
+        // Constant values of the graph, uploaded part by part.
+        for (i, v) in graph.values.iter().enumerate() {
+            if let ValueKind::Const(t) = &v.kind {
+                let bytes = t.to_bytes();
+                let d = &descs[i];
+                for p in 0..d.parts.len() {
+                    let idx = b.push_const(device, &v.name, &part_of(&bytes, d, p));
+                    b.locs.insert((ValueId(i), p), Loc::Const(idx));
+                }
+            }
+        }
+        b
+    }
+
+    fn push_const(&mut self, device: &wgpu::Device, label: &str, bytes: &[u8]) -> usize {
+        self.const_bytes += bytes.len() as u64;
+        self.consts.push(upload(device, label, bytes));
+        self.consts.len() - 1
+    }
+
+    /// The buffer of part `part` of value `v`.
+    pub fn buffer(&self, v: ValueId, part: usize) -> &wgpu::Buffer {
+        match self.locs[&(v, part)] {
+            Loc::Slot(s) => &self.slots[s],
+            Loc::Const(c) => &self.consts[c],
+        }
+    }
+
+    /// The activation buffers (for poisoning).
+    pub fn slots(&self) -> &[wgpu::Buffer] {
+        &self.slots
+    }
+}
+
+/// Builds the bind groups of an executor's launches. Ops share constant data between
+/// their launches by cloning one `Arc`; the binder uploads each once, keyed by
+/// pointer, and keeps every `Arc` alive while it lives so that no address is reused.
+pub struct Binder<'a> {
+    device: &'a wgpu::Device,
+    buffers: &'a mut Buffers,
+    shared: HashMap<*const Vec<u8>, usize>,
+    keep_alive: Vec<Arc<Vec<u8>>>,
+    /// Largest storage and uniform binding, in bytes.
+    max_storage: u64,
+    max_uniform: u64,
+}
+
+impl<'a> Binder<'a> {
+    pub fn new(
+        device: &'a wgpu::Device,
+        buffers: &'a mut Buffers,
+        max_storage: u64,
+        max_uniform: u64,
+    ) -> Self {
+        Self {
+            device,
+            buffers,
+            shared: HashMap::new(),
+            keep_alive: Vec::new(),
+            max_storage,
+            max_uniform,
+        }
+    }
+
+    /// The bind group of launch `l` of `node` for `kernel`: its uniform parameters at
+    /// binding 0, then its binds in order.
+    pub fn bind_group(
+        &mut self,
+        node: &Node,
+        descs: &[TensorDesc],
+        kernel: &Kernel,
+        l: &Launch,
+    ) -> Result<wgpu::BindGroup, OpError> {
+        let mut resources: Vec<(Loc, u64)> = Vec::new();
+        for (bi, b) in l.binds.iter().enumerate() {
+            let (loc, size) = match b {
+                Bind::Input { input, part } => {
+                    let v = node.inputs[*input];
+                    (
+                        self.buffers.locs[&(v, *part)],
+                        part_bytes(&descs[v.0], *part),
+                    )
+                }
+                Bind::Output { output, part } => {
+                    let v = node.outputs[*output];
+                    (
+                        self.buffers.locs[&(v, *part)],
+                        part_bytes(&descs[v.0], *part),
+                    )
+                }
+                Bind::Const(data) => {
+                    self.keep_alive.push(data.clone());
+                    let idx = match self.shared.get(&Arc::as_ptr(data)) {
+                        Some(&idx) => idx,
+                        None => {
+                            let mut bytes = (**data).clone();
+                            bytes.resize(bytes.len().div_ceil(16).max(1) * 16, 0);
+                            let idx = self.buffers.push_const(self.device, &node.name, &bytes);
+                            self.shared.insert(Arc::as_ptr(data), idx);
+                            idx
+                        }
+                    };
+                    (Loc::Const(idx), self.buffers.consts[idx].size())
+                }
+            };
+            let limit = if kernel.uniform_bindings.contains(&(bi as u32 + 1)) {
+                self.max_uniform
+            } else {
+                self.max_storage
+            };
+            if size > limit {
+                return op_err(format!(
+                    "a binding of {size} bytes exceeds the device limit of {limit}"
+                ));
+            }
+            resources.push((loc, size));
+        }
+        let uniform = self
+            .device
+            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some("params"),
+                contents: &uniform_bytes(&l.params),
+                usage: wgpu::BufferUsages::UNIFORM,
+            });
+        let mut entries = vec![wgpu::BindGroupEntry {
+            binding: 0,
+            resource: uniform.as_entire_binding(),
+        }];
+        for (i, &(loc, size)) in resources.iter().enumerate() {
+            let buffer = match loc {
+                Loc::Slot(s) => &self.buffers.slots[s],
+                Loc::Const(c) => &self.buffers.consts[c],
+            };
+            entries.push(wgpu::BindGroupEntry {
+                binding: i as u32 + 1,
+                resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                    buffer,
+                    offset: 0,
+                    size: std::num::NonZeroU64::new(size),
+                }),
+            });
+        }
+        Ok(self.device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some(&node.name),
+            layout: &kernel.layout,
+            entries: &entries,
+        }))
+    }
+}
