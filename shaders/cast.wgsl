@@ -12,9 +12,8 @@ struct Params { n: u32 }
 @group(0) @binding(2) var<storage, read_write> dst: array<DT>;
 
 @compute @workgroup_size(WG)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    let i = thread_index(wid, nwg, lid);
+fn main(th: Thread) {
+    let i = thread_id(th);
     if (i >= params.n) { return; }
     dst[i] = DT(f32(src[i]));
 }

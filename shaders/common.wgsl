@@ -1,11 +1,20 @@
-// Shared by every kernel: the workgroup size and the 2D-dispatch thread index.
-// The executor spreads large launches over (x, y) workgroups because one dimension
-// holds at most 65535; a thread's linear index is recovered here.
+// Shared by every kernel: the workgroup size, the builtins every entry point takes and
+// the 2D-dispatch thread index. The executor spreads large launches over (x, y)
+// workgroups because one dimension holds at most 65535; a thread's linear index is
+// recovered here.
 
 const WG: u32 = 64u;
 
-fn thread_index(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) -> u32 {
-    return (wid.x + wid.y * nwg.x) * WG + lid;
+// The invocation builtins of a kernel: `@compute @workgroup_size(WG) fn main(th: Thread)`.
+struct Thread {
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_index) lid: u32,
+}
+
+// The linear index of a thread of the launch.
+fn thread_id(th: Thread) -> u32 {
+    return (th.wid.x + th.wid.y * th.nwg.x) * WG + th.lid;
 }
 
 // The index of a kernel's first parameter word in its uniform array: always 0, but

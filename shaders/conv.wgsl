@@ -24,9 +24,8 @@ struct Params {
 @group(0) @binding(5) var<storage, read_write> y: array<YT>;
 
 @compute @workgroup_size(WG)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    let t = thread_index(wid, nwg, lid);
+fn main(th: Thread) {
+    let t = thread_id(th);
     let owb = (params.g.ow + 3u) / 4u;
     let ocb_n = params.oc4 / 4u;
     let per_oc = params.g.od * params.g.oh * owb;

@@ -1,5 +1,5 @@
 // Direct convolution over three spatial axes, register-blocked, weights shared through
-// the subgroup (see src/ops/conv.rs). A launch covers `blocks` blocks of 16 output
+// the subgroup (see src/ops/conv/mod.rs). A launch covers `blocks` blocks of 16 output
 // channels; every workgroup works on one block, each thread on its 16 channels x 4
 // consecutive outputs along the last axis (64 accumulators).
 //
@@ -160,10 +160,8 @@ fn store(p: Pos, acc: Acc) {
 
 // Any kernel size, stride and padding.
 @compute @workgroup_size(WG)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32,
-        @builtin(subgroup_invocation_id) lane: u32) {
-    let t = thread_index(wid, nwg, lid);
+fn main(th: Thread, @builtin(subgroup_invocation_id) lane: u32) {
+    let t = thread_id(th);
     // Whole workgroups past the last block leave (uniform over the workgroup).
     if (t >= params.blocks * params.per_block) { return; }
     let p = position(t);
@@ -190,10 +188,8 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
 // Kernel width 3, stride 1 along the last axis: the 6 input values of a row serve all
 // three taps (6 loads per row instead of 12).
 @compute @workgroup_size(WG)
-fn main_k3s1(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32,
-        @builtin(subgroup_invocation_id) lane: u32) {
-    let t = thread_index(wid, nwg, lid);
+fn main_k3s1(th: Thread, @builtin(subgroup_invocation_id) lane: u32) {
+    let t = thread_id(th);
     // Whole workgroups past the last block leave (uniform over the workgroup).
     if (t >= params.blocks * params.per_block) { return; }
     let p = position(t);
@@ -232,10 +228,8 @@ fn main_k3s1(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg
 // into the last one (od = oh = 1). 4 outputs along the last axis per thread, one
 // aligned vec4 of input when ALIGNED (stride 1, positions a multiple of 4).
 @compute @workgroup_size(WG)
-fn main_k1(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32,
-        @builtin(subgroup_invocation_id) lane: u32) {
-    let t = thread_index(wid, nwg, lid);
+fn main_k1(th: Thread, @builtin(subgroup_invocation_id) lane: u32) {
+    let t = thread_id(th);
     // Whole workgroups past the last block leave (uniform over the workgroup).
     if (t >= params.blocks * params.per_block) { return; }
     let p = position(t);

@@ -20,9 +20,8 @@ fn sigmoid(v: f32) -> f32 {
 }
 
 @compute @workgroup_size(WG)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    let k = thread_index(wid, nwg, lid);
+fn main(th: Thread) {
+    let k = thread_id(th);
     if (k >= params.k) { return; }
     let a = anchors[k];
     let centre = vec3<f32>(f32(a / (params.gy * params.gz)), f32((a / params.gz) % params.gy),

@@ -76,9 +76,8 @@ fn at(c: u32, i: u32, j: u32, k: u32) -> f32 {
 }
 
 @compute @workgroup_size(WG)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    let idx = thread_index(wid, nwg, lid);
+fn main(th: Thread) {
+    let idx = thread_id(th);
     let xo = params.x * params.u;
     let yo = params.y * params.u;
     let zo = params.z * params.u;

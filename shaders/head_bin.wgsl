@@ -31,9 +31,8 @@ fn radius(i: u32) -> f32 {
 }
 
 @compute @workgroup_size(WG)
-fn bin(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-       @builtin(local_invocation_index) lid: u32) {
-    let t = thread_index(wid, nwg, lid);
+fn bin(th: Thread) {
+    let t = thread_id(th);
     if (t < params.k) { write_table(t); }
     if (t >= params.tx * params.ty * params.tz) { return; }
     let tile = vec3<i32>(vec3<u32>(t / (params.ty * params.tz), (t / params.tz) % params.ty, t % params.tz));

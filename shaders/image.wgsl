@@ -10,9 +10,8 @@ struct Params { w0: u32, h: u32, w: u32 }
 
 
 @compute @workgroup_size(WG)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    let i = thread_index(wid, nwg, lid);
+fn main(th: Thread) {
+    let i = thread_id(th);
     let plane = params.h * params.w;
     if (i >= 3u * plane) { return; }
     let c = i / plane;

@@ -11,9 +11,8 @@ struct Params { c: u32, s: u32, eps: f32 }
 @group(0) @binding(4) var<storage, read_write> y: array<f32>;
 
 @compute @workgroup_size(WG)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    let p = thread_index(wid, nwg, lid);
+fn main(th: Thread) {
+    let p = thread_id(th);
     if (p >= params.s) { return; }
     var sum = 0.0;
     for (var k = 0u; k < params.c; k++) { sum += x[k * params.s + p]; }

@@ -33,10 +33,9 @@ fn read_params(o: u32) -> Params {
 @group(0) @binding(4) var<storage, read_write> fov: array<u32>;    // [X, Y, Z]
 
 @compute @workgroup_size(WG)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    let params = read_params(uniform_words(nwg));
-    let v = thread_index(wid, nwg, lid);
+fn main(th: Thread) {
+    let params = read_params(uniform_words(th.nwg));
+    let v = thread_id(th);
     let nv = params.gx * params.gy * params.gz;
     if (v >= nv) { return; }
     let vox = vec3<f32>(f32(v / (params.gy * params.gz)), f32((v / params.gz) % params.gy),

@@ -11,9 +11,8 @@ struct Params { outer: u32, n: u32, inner: u32 }
 @group(0) @binding(2) var<storage, read_write> y: array<YT>;
 
 @compute @workgroup_size(WG)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    let i = thread_index(wid, nwg, lid);
+fn main(th: Thread) {
+    let i = thread_id(th);
     if (i >= params.outer * params.inner) { return; }
     let o = i / params.inner;
     let j = i % params.inner;

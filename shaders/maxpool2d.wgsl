@@ -10,9 +10,8 @@ struct Params { c: u32, h: u32, w: u32, oh: u32, ow: u32, k: u32, s: u32, p: u32
 @group(0) @binding(2) var<storage, read_write> y: array<YT>;
 
 @compute @workgroup_size(WG)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    let i = thread_index(wid, nwg, lid);
+fn main(th: Thread) {
+    let i = thread_id(th);
     if (i >= params.c * params.oh * params.ow) { return; }
     let ox = i % params.ow;
     let oy = (i / params.ow) % params.oh;

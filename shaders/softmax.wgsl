@@ -10,9 +10,8 @@ struct Params { c: u32, s: u32 }
 @group(0) @binding(2) var<storage, read_write> y: array<YT>;
 
 @compute @workgroup_size(WG)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    let p = thread_index(wid, nwg, lid);
+fn main(th: Thread) {
+    let p = thread_id(th);
     if (p >= params.s) { return; }
     var m = f32(x[p]);
     for (var k = 1u; k < params.c; k++) { m = max(m, f32(x[k * params.s + p])); }

@@ -105,9 +105,8 @@ fn save_state(l: ptr<function, array<u32, 256>>, line: u32) {
 }
 
 @compute @workgroup_size(WG)
-fn rows(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    let i = thread_index(wid, nwg, lid);
+fn rows(th: Thread) {
+    let i = thread_id(th);
     if (i >= params.rows) { return; }
     let y = params.y0 + i;
     var l: array<u32, 256>;
@@ -123,9 +122,8 @@ fn rows(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
 }
 
 @compute @workgroup_size(WG)
-fn lines(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-         @builtin(local_invocation_index) lid: u32) {
-    let i = thread_index(wid, nwg, lid);
+fn lines(th: Thread) {
+    let i = thread_id(th);
     var n = params.w;
     if (params.dx != 0) { n = params.w + params.rows - 1u; }
     if (i >= n) { return; }

@@ -1,6 +1,6 @@
 // Census transform of the luminance over a 9x7 window (62 comparisons, centre skipped):
 // bit k is set when the k-th neighbour (row-major, borders clamped) is darker than the
-// centre. Matches ops::stereo::census_cpu bit for bit.
+// centre. Matches ops::stereo::reference::census bit for bit.
 #include "common.wgsl"
 
 struct Params { w: u32, h: u32 }
@@ -13,28 +13,21 @@ struct Params { w: u32, h: u32 }
 
 // A pixel's luminance, borders clamped (storage arrays cannot be passed to a helper).
 fn at(x: i32, y: i32) -> u32 {
-    let cx = u32(clamp(x, 0, i32(params.w) - 1));
-    let cy = u32(clamp(y, 0, i32(params.h) - 1));
-    return gray(img[cy * params.w + cx]);
+    return gray(img[clamped_pixel(x, y, params.w, params.h)]);
 }
 
 @compute @workgroup_size(WG)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    let i = thread_index(wid, nwg, lid);
+fn main(th: Thread) {
+    let i = thread_id(th);
     if (i >= params.w * params.h) { return; }
     let x = i32(i % params.w);
     let y = i32(i / params.w);
     let c = at(x, y);
     var bits = vec2<u32>(0u, 0u);
-    var k = 0u;
-    for (var dy = -3; dy <= 3; dy++) {
-        for (var dx = -4; dx <= 4; dx++) {
-            if (dx == 0 && dy == 0) { continue; }
-            if (at(x + dx, y + dy) < c) {
-                if (k < 32u) { bits.x |= 1u << k; } else { bits.y |= 1u << (k - 32u); }
-            }
-            k++;
+    for (var k = 0u; k < CENSUS_NEIGHBOURS; k++) {
+        let d = census_offset(k);
+        if (at(x + d.x, y + d.y) < c) {
+            if (k < 32u) { bits.x |= 1u << k; } else { bits.y |= 1u << (k - 32u); }
         }
     }
     census[2u * i] = bits.x;

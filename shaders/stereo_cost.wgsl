@@ -13,11 +13,10 @@ const INVALID: u32 = 63u;
 @group(0) @binding(3) var<storage, read_write> cost: array<u32>;
 
 @compute @workgroup_size(WG)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
+fn main(th: Thread) {
     // One thread a pixel: its left census is loaded once and the right census words it
     // compares are contiguous (x, x - 1, ...).
-    let local = thread_index(wid, nwg, lid);
+    let local = thread_id(th);
     if (local >= params.rows * params.w) { return; }
     let x = local % params.w;
     let p = params.row0 * params.w + local;

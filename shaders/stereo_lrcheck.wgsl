@@ -10,9 +10,8 @@ struct Params { w: u32, h: u32, max_diff: f32 }
 @group(0) @binding(3) var<storage, read_write> out: array<f32>;
 
 @compute @workgroup_size(WG)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    let i = thread_index(wid, nwg, lid);
+fn main(th: Thread) {
+    let i = thread_id(th);
     if (i >= params.w * params.h) { return; }
     let x = i32(i % params.w);
     let d = left[i];

@@ -1,5 +1,5 @@
 // 3x3 median of the valid (>= 0) disparities around each valid pixel; invalid pixels
-// stay -1. The lower middle of an even count, as ops::stereo::median3_cpu.
+// stay -1. The lower middle of an even count, as ops::stereo::reference::median3.
 #include "common.wgsl"
 
 struct Params { w: u32, h: u32 }
@@ -9,9 +9,8 @@ struct Params { w: u32, h: u32 }
 @group(0) @binding(2) var<storage, read_write> out: array<f32>;
 
 @compute @workgroup_size(WG)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    let i = thread_index(wid, nwg, lid);
+fn main(th: Thread) {
+    let i = thread_id(th);
     if (i >= params.w * params.h) { return; }
     if (disp[i] < 0.0) { out[i] = -1.0; return; }
     let x = i32(i % params.w);

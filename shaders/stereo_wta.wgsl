@@ -1,7 +1,7 @@
 // Winner-take-all over the path sums of one part of rows: the left disparity of least
 // sum (ties to the smaller) refined by a parabola through its neighbours (-1 when a sum
 // two or more disparities away comes within `uniqueness` percent), and the right
-// image's integer disparity argmin_d S(x + d, y, d). Matches ops::stereo::wta_cpu.
+// image's integer disparity argmin_d S(x + d, y, d). Matches ops::stereo::reference::wta.
 #include "common.wgsl"
 
 struct Params { w: u32, d: u32, dws: u32, row0: u32, rows: u32, uniqueness: u32 }
@@ -16,9 +16,8 @@ fn sum_at(p: u32, d: u32) -> u32 {
 }
 
 @compute @workgroup_size(WG)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    let p = thread_index(wid, nwg, lid);
+fn main(th: Thread) {
+    let p = thread_id(th);
     if (p >= params.rows * params.w) { return; }
     let x = p % params.w;
     // Best over the words of this pixel's sums (two disparities a word).

@@ -29,9 +29,8 @@ fn tie_off(c: u32) -> u32 { return 4u + 3u * params.chunks + c; }
 fn selected(j: u32) -> u32 { return 4u + 4u * params.chunks + j; }
 
 @compute @workgroup_size(WG)
-fn init(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    if (thread_index(wid, nwg, lid) != 0u) { return; }
+fn init(th: Thread) {
+    if (thread_id(th) != 0u) { return; }
     work[0] = 0u;
     work[1] = 0u;
     work[2] = params.k;
@@ -39,17 +38,15 @@ fn init(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
 }
 
 @compute @workgroup_size(WG)
-fn clear_histogram(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-                   @builtin(local_invocation_index) lid: u32) {
-    let i = thread_index(wid, nwg, lid);
+fn clear_histogram(th: Thread) {
+    let i = thread_id(th);
     if (i < 256u) { atomicStore(&hist[i], 0u); }
 }
 
 // Counts the keys that match the prefix found so far, by their next 8 bits.
 @compute @workgroup_size(WG)
-fn histogram(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-             @builtin(local_invocation_index) lid: u32) {
-    let i = thread_index(wid, nwg, lid);
+fn histogram(th: Thread) {
+    let i = thread_id(th);
     if (i >= params.n) { return; }
     let k = key(i);
     if ((k & work[1]) != work[0]) { return; }
@@ -58,9 +55,8 @@ fn histogram(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg
 
 // One thread: the bin holding the remaining-th smallest key extends the prefix.
 @compute @workgroup_size(WG)
-fn pick(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    if (thread_index(wid, nwg, lid) != 0u) { return; }
+fn pick(th: Thread) {
+    if (thread_id(th) != 0u) { return; }
     let remaining = work[2];
     var cum = 0u;
     for (var b = 0u; b < 256u; b++) {
@@ -77,9 +73,8 @@ fn pick(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
 
 // Per chunk: how many keys are below the threshold key T, and how many equal it.
 @compute @workgroup_size(WG)
-fn count(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-         @builtin(local_invocation_index) lid: u32) {
-    let c = thread_index(wid, nwg, lid);
+fn count(th: Thread) {
+    let c = thread_id(th);
     if (c >= params.chunks) { return; }
     let t = work[0];
     var less = 0u;
@@ -95,9 +90,8 @@ fn count(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: ve
 
 // One thread: exclusive prefix sums of the chunk counts.
 @compute @workgroup_size(WG)
-fn scan(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    if (thread_index(wid, nwg, lid) != 0u) { return; }
+fn scan(th: Thread) {
+    if (thread_id(th) != 0u) { return; }
     var less = 0u;
     var tie = 0u;
     for (var c = 0u; c < params.chunks; c++) {
@@ -111,9 +105,8 @@ fn scan(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
 // Per chunk, in index order: keys below T go to their slots; the first `need` ties
 // (lowest indices) fill the last slots.
 @compute @workgroup_size(WG)
-fn scatter(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-           @builtin(local_invocation_index) lid: u32) {
-    let c = thread_index(wid, nwg, lid);
+fn scatter(th: Thread) {
+    let c = thread_id(th);
     if (c >= params.chunks) { return; }
     let t = work[0];
     let need = work[2];
@@ -134,9 +127,8 @@ fn scatter(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: 
 
 // Per selected element: its rank by (key, index) among the K is its output slot.
 @compute @workgroup_size(WG)
-fn rank(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    let j = thread_index(wid, nwg, lid);
+fn rank(th: Thread) {
+    let j = thread_id(th);
     if (j >= params.k) { return; }
     let i = work[selected(j)];
     let ki = key(i);

@@ -22,12 +22,11 @@ struct Params { c: u32, x: u32, y: u32, z: u32, cosine: u32 }
 @group(0) @binding(8) var<storage, read_write> m_sim: array<f32>;
 
 @compute @workgroup_size(WG)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    let o = uniform_words(nwg);
+fn main(th: Thread) {
+    let o = uniform_words(th.nwg);
     let a = words[o];
     let params = Params(a.x, a.y, a.z, a.w, words[o + 1u].x);
-    let v = thread_index(wid, nwg, lid);
+    let v = thread_id(th);
     let nv = params.x * params.y * params.z;
     if (v >= nv) { return; }
     let x = v / (params.y * params.z);

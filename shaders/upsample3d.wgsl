@@ -16,9 +16,8 @@ fn at(c: u32, i: u32, j: u32, k: u32) -> f32 {
 }
 
 @compute @workgroup_size(WG)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    let i = thread_index(wid, nwg, lid);
+fn main(th: Thread) {
+    let i = thread_id(th);
     let ox = params.x * params.u;
     let oy = params.y * params.u;
     let oz = params.z * params.u;

@@ -49,7 +49,7 @@ pub struct NodeLaunches {
 }
 
 /// The workgroup grid of a launch of `threads` threads: up to `max_dim` workgroups
-/// along x, the rest in rows along y (shaders/common.wgsl `thread_index` undoes it);
+/// along x, the rest in rows along y (shaders/common.wgsl `thread_id` undoes it);
 /// `None` for a launch with no threads, an error past `max_dim` rows.
 pub fn grid(threads: u64, max_dim: u32) -> Result<Option<(u32, u32)>, OpError> {
     let groups = threads.div_ceil(WORKGROUP_SIZE as u64);
