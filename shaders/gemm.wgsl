@@ -11,6 +11,14 @@ fn zero_block() -> Block4 {
     return Block4(z, z, z, z);
 }
 
+// The block of thread `t` of a C of `m` rows and `cols` vec4 columns: its first row,
+// its column, and whether it is inside C.
+struct BlockAt { m0: u32, col: u32, live: bool }
+
+fn gemm_block(t: u32, m: u32, cols: u32) -> BlockAt {
+    return BlockAt((t / cols) * 4u, t % cols, t < (m + 3u) / 4u * cols);
+}
+
 // The offsets of a block's 4 rows of A (`k4` vec4s a row, after `row0` rows), rows past
 // the last (`m` rows) clamped to it.
 fn gemm_rows(row0: u32, m0: u32, m: u32, k4: u32) -> vec4<u32> {

@@ -15,12 +15,10 @@ struct Params { m: u32, k: u32, n: u32, a_row0: u32, c_row0: u32, has_bias: u32,
 
 @compute @workgroup_size(WG)
 fn main(th: Thread) {
-    let t = thread_id(th);
-    let nb = (params.n + 3u) / 4u;
-    let mb = (params.m + 3u) / 4u;
-    if (t >= nb * mb) { return; }
-    let m0 = (t / nb) * 4u;
-    let n0 = (t % nb) * 4u;
+    let blk = gemm_block(thread_id(th), params.m, (params.n + 3u) / 4u);
+    if (!blk.live) { return; }
+    let m0 = blk.m0;
+    let n0 = blk.col * 4u;
     let K = params.k;
     let rows = gemm_rows(params.a_row0, m0, params.m, K);
     let cols = vec4<u32>(min(n0, params.n - 1u), min(n0 + 1u, params.n - 1u),

@@ -13,13 +13,12 @@ struct Params { m: u32, k: u32, n: u32, a_row0: u32, c_row0: u32, has_bias: u32,
 
 @compute @workgroup_size(WG)
 fn main(th: Thread) {
-    let t = thread_id(th);
     let n4 = params.n / 4u;
     let k4 = params.k / 4u;
-    let mb = (params.m + 3u) / 4u;
-    if (t >= n4 * mb) { return; }
-    let m0 = (t / n4) * 4u;
-    let nb = t % n4;
+    let blk = gemm_block(thread_id(th), params.m, n4);
+    if (!blk.live) { return; }
+    let m0 = blk.m0;
+    let nb = blk.col;
     let rows = gemm_rows(params.a_row0, m0, params.m, k4);
     var acc = zero_block();
     for (var kq = 0u; kq < k4; kq++) {

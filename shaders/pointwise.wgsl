@@ -18,13 +18,12 @@ struct Params { oc: u32, ic: u32, s: u32, relu: u32, residual: u32 }
 
 @compute @workgroup_size(WG)
 fn main(th: Thread) {
-    let t = thread_id(th);
     let s4 = params.s / 4u;
     let k4 = params.ic / 4u;
-    let mb = (params.oc + 3u) / 4u;
-    if (t >= s4 * mb) { return; }
-    let o0 = (t / s4) * 4u;
-    let nb = t % s4;
+    let blk = gemm_block(thread_id(th), params.oc, s4);
+    if (!blk.live) { return; }
+    let o0 = blk.m0;
+    let nb = blk.col;
     let rows = gemm_rows(0u, o0, params.oc, k4);
     var block = zero_block();
     for (var kq = 0u; kq < k4; kq++) {

@@ -71,6 +71,7 @@ pub struct GpuTimer {
 impl GpuTimer {
     /// Timestamps for `passes` compute passes (two queries each).
     pub fn new(device: &wgpu::Device, passes: usize) -> Self {
+        use wgpu::BufferUsages as U;
         let total = (passes * 2).max(2);
         let mut t = Self {
             sets: Vec::new(),
@@ -86,20 +87,18 @@ impl GpuTimer {
                     ty: wgpu::QueryType::Timestamp,
                     count: count as u32,
                 }));
+            let ticks = |label, usage| {
+                device.create_buffer(&wgpu::BufferDescriptor {
+                    label: Some(label),
+                    size: count as u64 * 8,
+                    usage,
+                    mapped_at_creation: false,
+                })
+            };
             t.resolve
-                .push(device.create_buffer(&wgpu::BufferDescriptor {
-                    label: Some("timestamps"),
-                    size: count as u64 * 8,
-                    usage: wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
-                    mapped_at_creation: false,
-                }));
+                .push(ticks("timestamps", U::QUERY_RESOLVE | U::COPY_SRC));
             t.readback
-                .push(device.create_buffer(&wgpu::BufferDescriptor {
-                    label: Some("timestamps readback"),
-                    size: count as u64 * 8,
-                    usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-                    mapped_at_creation: false,
-                }));
+                .push(ticks("timestamps readback", U::MAP_READ | U::COPY_DST));
         }
         t
     }

@@ -57,9 +57,8 @@ pub struct HeadSplat {
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]
 struct Params {
-    /// F_fused `[C, X, Y, Z]`.
-    c: u32,
-    grid: [u32; 3],
+    /// F_fused's `[C, X, Y, Z]`.
+    fused: [u32; 4],
     upsample: u32,
     classes: u32,
     degree: u32,
@@ -319,8 +318,7 @@ impl OpKernel for HeadSplat {
         let out = [f[1] * u, f[2] * u, f[3] * u];
         let t = tiles(out);
         let params = Params {
-            c: f[0] as u32,
-            grid: [f[1] as u32, f[2] as u32, f[3] as u32],
+            fused: ins[0].dims(),
             upsample: u as u32,
             classes: self.classes as u32,
             degree: self.sh_degree as u32,

@@ -47,6 +47,11 @@ impl TensorDesc {
     pub fn numel(&self) -> usize {
         self.shape.iter().product()
     }
+    /// The shape as the `N` u32 words of a kernel's parameters (`N` = the rank).
+    pub fn dims<const N: usize>(&self) -> [u32; N] {
+        assert_eq!(self.shape.len(), N, "rank of {:?}", self.shape);
+        std::array::from_fn(|i| self.shape[i] as u32)
+    }
 }
 
 /// Splits a tensor's first axis into parts of at most `max_bytes` each.

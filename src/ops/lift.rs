@@ -33,10 +33,8 @@ pub struct Lift {
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]
 struct Params {
-    t: u32,
-    c: u32,
-    hf: u32,
-    wf: u32,
+    /// The features' `[T, C, Hf, Wf]`.
+    features: [u32; 4],
     grid: [u32; 3],
     img_h: u32,
     img_w: u32,
@@ -179,13 +177,9 @@ impl OpKernel for Lift {
         _: &[TensorDesc],
         _: DeviceCaps,
     ) -> Result<Vec<Launch>, OpError> {
-        let feats = &ins[0].shape;
         let [gx, gy, gz] = self.grid;
         let params = Params {
-            t: feats[0] as u32,
-            c: feats[1] as u32,
-            hf: feats[2] as u32,
-            wf: feats[3] as u32,
+            features: ins[0].dims(),
             grid: self.grid.map(|v| v as u32),
             img_h: self.image[0] as u32,
             img_w: self.image[1] as u32,

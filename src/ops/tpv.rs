@@ -20,10 +20,8 @@ pub struct TpvFuse {
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]
 struct Params {
-    c: u32,
-    x: u32,
-    y: u32,
-    z: u32,
+    /// F_voxel's `[C, X, Y, Z]`.
+    shape: [u32; 4],
     cosine: u32,
 }
 
@@ -111,17 +109,13 @@ impl OpKernel for TpvFuse {
         _: &[TensorDesc],
         _: DeviceCaps,
     ) -> Result<Vec<Launch>, OpError> {
-        let fv = &ins[4].shape;
         let params = Params {
-            c: fv[0] as u32,
-            x: fv[1] as u32,
-            y: fv[2] as u32,
-            z: fv[3] as u32,
+            shape: ins[4].dims(),
             cosine: self.cosine as u32,
         };
         Ok(vec![Launch::new("tpv.wgsl", "main", &params)
             .inputs(0..5)
             .outputs(0..3)
-            .threads((fv[1] * fv[2] * fv[3]) as u64)])
+            .threads(ins[4].row_len() as u64)])
     }
 }

@@ -17,15 +17,12 @@ pub struct Upsample3d {
     pub factor: usize,
 }
 
-/// The uniform of upsample3d.wgsl: the input's shape, the factor.
+/// The uniform of upsample3d.wgsl: the input's `[C, X, Y, Z]`, the factor.
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]
 struct Params {
-    c: u32,
-    x: u32,
-    y: u32,
-    z: u32,
-    u: u32,
+    shape: [u32; 4],
+    factor: u32,
 }
 
 fn out_shape(x: &[usize], factor: usize) -> Result<Vec<usize>, OpError> {
@@ -100,13 +97,9 @@ impl OpKernel for Upsample3d {
         outs: &[TensorDesc],
         _: DeviceCaps,
     ) -> Result<Vec<Launch>, OpError> {
-        let x = &ins[0].shape;
         let params = Params {
-            c: x[0] as u32,
-            x: x[1] as u32,
-            y: x[2] as u32,
-            z: x[3] as u32,
-            u: self.factor as u32,
+            shape: ins[0].dims(),
+            factor: self.factor as u32,
         };
         Ok(vec![Launch::new("upsample3d.wgsl", "main", &params)
             .inputs(0..1)

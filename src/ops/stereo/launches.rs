@@ -92,63 +92,93 @@ fn single(stage: &str, t: &TensorDesc, what: &str) -> Result<(), OpError> {
     }
 }
 
-/// One thread per pixel of the `[H, W]` first input: inputs `0..inputs` into output 0.
-fn per_pixel<P: Pod>(shader: &'static str, params: &P, inputs: usize, x: &TensorDesc) -> Launch {
-    let (h, w) = (x.shape[0], x.shape[1]);
-    Launch::new(shader, "main", params)
-        .inputs(0..inputs)
-        .outputs(0..1)
-        .threads((w * h) as u64)
+/// `(W, H)` of an `[H, W, ...]` tensor.
+fn size(x: &TensorDesc) -> (u32, u32) {
+    (x.shape[1] as u32, x.shape[0] as u32)
 }
 
-fn image_params(x: &TensorDesc) -> ImageParams {
-    ImageParams {
-        w: x.shape[1] as u32,
-        h: x.shape[0] as u32,
-    }
+/// The one launch of a whole-image kernel, one thread per pixel of the first input:
+/// inputs `0..inputs` into output 0, the first input (`what` of `stage`) unsplit.
+fn whole_image<P: Pod>(
+    stage: &str,
+    what: &str,
+    shader: &'static str,
+    params: &P,
+    inputs: usize,
+    ins: &[TensorDesc],
+) -> Result<Vec<Launch>, OpError> {
+    single(stage, &ins[0], what)?;
+    let (w, h) = size(&ins[0]);
+    Ok(vec![Launch::new(shader, "main", params)
+        .inputs(0..inputs)
+        .outputs(0..1)
+        .threads(w as u64 * h as u64)])
+}
+
+/// One launch per band of rows `bands` of `w` pixels: `params` of the band, `bind` its
+/// bindings given the band's part.
+fn per_band<P: Pod>(
+    shader: &'static str,
+    bands: &[Range<usize>],
+    w: usize,
+    params: impl Fn(&Range<usize>) -> P,
+    bind: impl Fn(Launch, usize) -> Launch,
+) -> Vec<Launch> {
+    bands
+        .iter()
+        .enumerate()
+        .map(|(p, rows)| {
+            bind(Launch::new(shader, "main", &params(rows)), p).threads((rows.len() * w) as u64)
+        })
+        .collect()
 }
 
 pub(super) fn census(ins: &[TensorDesc], outs: &[TensorDesc]) -> Result<Vec<Launch>, OpError> {
-    single("census", &ins[0], "image")?;
+    let (w, h) = size(&ins[0]);
+    let params = ImageParams { w, h };
+    let launches = whole_image("census", "image", "stereo_census.wgsl", &params, 1, ins)?;
     single("census", &outs[0], "census")?;
-    let params = image_params(&ins[0]);
-    Ok(vec![per_pixel("stereo_census.wgsl", &params, 1, &ins[0])])
+    Ok(launches)
 }
 
-pub(super) fn median3(ins: &[TensorDesc], _: &[TensorDesc]) -> Result<Vec<Launch>, OpError> {
-    single("median3", &ins[0], "disparity")?;
-    let params = image_params(&ins[0]);
-    Ok(vec![per_pixel("stereo_median.wgsl", &params, 1, &ins[0])])
+pub(super) fn median3(ins: &[TensorDesc]) -> Result<Vec<Launch>, OpError> {
+    let (w, h) = size(&ins[0]);
+    let params = ImageParams { w, h };
+    whole_image(
+        "median3",
+        "disparity",
+        "stereo_median.wgsl",
+        &params,
+        1,
+        ins,
+    )
 }
 
-pub(super) fn lr_check(
-    op: &LrCheck,
-    ins: &[TensorDesc],
-    _: &[TensorDesc],
-) -> Result<Vec<Launch>, OpError> {
-    single("lr_check", &ins[0], "disparity")?;
-    let ImageParams { w, h } = image_params(&ins[0]);
+pub(super) fn lr_check(op: &LrCheck, ins: &[TensorDesc]) -> Result<Vec<Launch>, OpError> {
+    let (w, h) = size(&ins[0]);
     let params = LrCheckParams {
         w,
         h,
         max_diff: op.max_diff,
     };
-    Ok(vec![per_pixel("stereo_lrcheck.wgsl", &params, 2, &ins[0])])
+    whole_image(
+        "lr_check",
+        "disparity",
+        "stereo_lrcheck.wgsl",
+        &params,
+        2,
+        ins,
+    )
 }
 
-pub(super) fn texture(
-    op: &Texture,
-    ins: &[TensorDesc],
-    _: &[TensorDesc],
-) -> Result<Vec<Launch>, OpError> {
-    single("texture", &ins[0], "image")?;
-    let ImageParams { w, h } = image_params(&ins[0]);
+pub(super) fn texture(op: &Texture, ins: &[TensorDesc]) -> Result<Vec<Launch>, OpError> {
+    let (w, h) = size(&ins[0]);
     let params = TextureParams {
         w,
         h,
         min_contrast: op.min_contrast,
     };
-    Ok(vec![per_pixel("stereo_texture.wgsl", &params, 2, &ins[0])])
+    whole_image("texture", "image", "stereo_texture.wgsl", &params, 2, ins)
 }
 
 /// One launch per part (band of rows) of the cost volume.
@@ -160,24 +190,21 @@ pub(super) fn cost(
     single("stereo_cost", &ins[0], "left census")?;
     single("stereo_cost", &ins[1], "right census")?;
     let w = ins[0].shape[1];
-    Ok(outs[0]
-        .parts
-        .iter()
-        .enumerate()
-        .map(|(p, rows)| {
-            let params = CostParams {
-                w: w as u32,
-                d: op.disparities as u32,
-                cost_words: cost_words(op.disparities) as u32,
-                row0: rows.start as u32,
-                rows: rows.len() as u32,
-            };
-            Launch::new("stereo_cost.wgsl", "main", &params)
-                .inputs(0..2)
-                .bind(Bind::Output { output: 0, part: p })
-                .threads((rows.len() * w) as u64)
-        })
-        .collect())
+    let params = |rows: &Range<usize>| CostParams {
+        w: w as u32,
+        d: op.disparities as u32,
+        cost_words: cost_words(op.disparities) as u32,
+        row0: rows.start as u32,
+        rows: rows.len() as u32,
+    };
+    let bind = |l: Launch, p| l.inputs(0..2).bind(Bind::Output { output: 0, part: p });
+    Ok(per_band(
+        "stereo_cost.wgsl",
+        &outs[0].parts,
+        w,
+        params,
+        bind,
+    ))
 }
 
 /// One launch per part (band of rows) of the path sums.
@@ -188,25 +215,16 @@ pub(super) fn wta(
 ) -> Result<Vec<Launch>, OpError> {
     single("sgm_wta", &outs[0], "disparity")?;
     let w = ins[0].shape[1];
-    Ok(ins[0]
-        .parts
-        .iter()
-        .enumerate()
-        .map(|(p, rows)| {
-            let params = WtaParams {
-                w: w as u32,
-                d: op.disparities as u32,
-                sum_words: sum_words(op.disparities) as u32,
-                row0: rows.start as u32,
-                rows: rows.len() as u32,
-                uniqueness: op.uniqueness,
-            };
-            Launch::new("stereo_wta.wgsl", "main", &params)
-                .bind(Bind::Input { input: 0, part: p })
-                .outputs(0..2)
-                .threads((rows.len() * w) as u64)
-        })
-        .collect())
+    let params = |rows: &Range<usize>| WtaParams {
+        w: w as u32,
+        d: op.disparities as u32,
+        sum_words: sum_words(op.disparities) as u32,
+        row0: rows.start as u32,
+        rows: rows.len() as u32,
+        uniqueness: op.uniqueness,
+    };
+    let bind = |l: Launch, p| l.bind(Bind::Input { input: 0, part: p }).outputs(0..2);
+    Ok(per_band("stereo_wta.wgsl", &ins[0].parts, w, params, bind))
 }
 
 /// Rows where either volume starts a new part: the aggregation runs band by band, each

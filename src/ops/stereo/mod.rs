@@ -313,10 +313,10 @@ impl OpKernel for LrCheck {
     fn launches(
         &self,
         ins: &[TensorDesc],
-        outs: &[TensorDesc],
+        _: &[TensorDesc],
         _: DeviceCaps,
     ) -> Result<Vec<Launch>, OpError> {
-        launches::lr_check(self, ins, outs)
+        launches::lr_check(self, ins)
     }
     fn flops(&self, _ins: &[&[usize]], outs: &[&[usize]]) -> u64 {
         pixels(outs) * 9
@@ -348,10 +348,10 @@ impl OpKernel for Texture {
     fn launches(
         &self,
         ins: &[TensorDesc],
-        outs: &[TensorDesc],
+        _: &[TensorDesc],
         _: DeviceCaps,
     ) -> Result<Vec<Launch>, OpError> {
-        launches::texture(self, ins, outs)
+        launches::texture(self, ins)
     }
     fn flops(&self, _ins: &[&[usize]], outs: &[&[usize]]) -> u64 {
         pixels(outs) * 62
@@ -374,10 +374,10 @@ impl OpKernel for Median3 {
     fn launches(
         &self,
         ins: &[TensorDesc],
-        outs: &[TensorDesc],
+        _: &[TensorDesc],
         _: DeviceCaps,
     ) -> Result<Vec<Launch>, OpError> {
-        launches::median3(ins, outs)
+        launches::median3(ins)
     }
     fn flops(&self, _ins: &[&[usize]], outs: &[&[usize]]) -> u64 {
         pixels(outs) * 9
