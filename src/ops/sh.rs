@@ -73,3 +73,29 @@ pub fn rotation(q: &[f32]) -> [[f32; 3]; 3] {
         ],
     ]
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_basis_has_l_plus_one_squared_terms() {
+        let d = [0.6, 0.0, 0.8];
+        for degree in 0..=3 {
+            assert_eq!(sh_basis(d, degree).len(), (degree + 1) * (degree + 1));
+        }
+        let y = sh_basis(d, 1);
+        assert_eq!(y, vec![SH_C0, -0.0, SH_C1 * 0.8, -SH_C1 * 0.6]);
+    }
+
+    #[test]
+    fn quaternions_rotate_as_3dgs_builds_them() {
+        assert_eq!(
+            rotation(&[1.0, 0.0, 0.0, 0.0]),
+            [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+        );
+        // 180 degrees about z: x -> -x, y -> -y.
+        let r = rotation(&[0.0, 0.0, 0.0, 1.0]);
+        assert_eq!(r, [[-1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, 1.0]]);
+    }
+}
