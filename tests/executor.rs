@@ -14,7 +14,7 @@ use sphere::ops::elementwise::{BinaryOp, ChannelAffine, UnaryOp};
 use sphere::ops::launch::{DeviceCaps, Launch, TensorDesc};
 use sphere::ops::matmul::{Linear, MatMul};
 use sphere::ops::reduce::Softmax;
-use sphere::ops::{InputMeta, Op, OpError, OpKernel, OutputMeta};
+use sphere::ops::{InputMeta, Launches, Op, OpError, OpKernel, OutputMeta};
 use sphere::selfcheck::{self, random_tensor, random_values};
 use sphere::tensor::TensorData;
 use sphere::{DType, Graph, HostTensor};
@@ -364,12 +364,7 @@ impl OpKernel for WrongParams {
     fn cpu(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
         vec![ins[0].clone()]
     }
-    fn launches(
-        &self,
-        ins: &[TensorDesc],
-        _: &[TensorDesc],
-        _: DeviceCaps,
-    ) -> Result<Vec<Launch>, OpError> {
+    fn launches(&self, ins: &[TensorDesc], _: &[TensorDesc], _: DeviceCaps) -> Launches {
         let n = ins[0].numel() as u32;
         Ok(vec![Launch::new("unary.wgsl", "main", &[n, 0u32])
             .inputs(0..1)

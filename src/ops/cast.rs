@@ -4,7 +4,7 @@
 use bytemuck::{Pod, Zeroable};
 use half::f16;
 
-use super::contract::{InputDtype, InputMeta, OpKernel, OutputMeta};
+use super::contract::{InputDtype, InputMeta, Launches, OpKernel, OutputMeta};
 use super::launch::{DeviceCaps, Launch, TensorDesc};
 use super::{op_err, OpError};
 use crate::tensor::{DType, HostTensor, TensorData};
@@ -62,12 +62,7 @@ impl OpKernel for Cast {
     fn cpu(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
         vec![cast_cpu(ins[0], self.to)]
     }
-    fn launches(
-        &self,
-        ins: &[TensorDesc],
-        _: &[TensorDesc],
-        _: DeviceCaps,
-    ) -> Result<Vec<Launch>, OpError> {
+    fn launches(&self, ins: &[TensorDesc], _: &[TensorDesc], _: DeviceCaps) -> Launches {
         let n = ins[0].numel();
         Ok(vec![Launch::new(
             "cast.wgsl",

@@ -16,6 +16,8 @@ use crate::tensor::{DType, HostTensor};
 pub type InputMeta<'a> = (&'a [usize], DType);
 /// An output's shape and dtype.
 pub type OutputMeta = (Vec<usize>, DType);
+/// An op's GPU launches, or why it cannot run on the device.
+pub type Launches = Result<Vec<Launch>, OpError>;
 
 /// The dtypes an op accepts for one input.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -62,12 +64,7 @@ pub trait OpKernel: Debug + Send + Sync + 'static {
     }
 
     /// The kernel launches on the GPU, in order.
-    fn launches(
-        &self,
-        ins: &[TensorDesc],
-        outs: &[TensorDesc],
-        caps: DeviceCaps,
-    ) -> Result<Vec<Launch>, OpError>;
+    fn launches(&self, ins: &[TensorDesc], outs: &[TensorDesc], caps: DeviceCaps) -> Launches;
 
     /// Floating-point operations of one run, for GFLOP/s figures (multiply-add = 2);
     /// by default one per element of the first output.

@@ -5,7 +5,7 @@
 use bytemuck::{Pod, Zeroable};
 
 use super::cast::Count;
-use super::contract::{InputMeta, OpKernel, OutputMeta};
+use super::contract::{InputMeta, Launches, OpKernel, OutputMeta};
 use super::launch::{const_f32, Bind, DeviceCaps, Launch, TensorDesc};
 use super::{op_err, OpError};
 use crate::tensor::{DType, HostTensor};
@@ -97,12 +97,7 @@ impl OpKernel for UnaryOp {
             x.as_f32().iter().map(|&v| self.apply(v)).collect(),
         )]
     }
-    fn launches(
-        &self,
-        ins: &[TensorDesc],
-        _: &[TensorDesc],
-        _: DeviceCaps,
-    ) -> Result<Vec<Launch>, OpError> {
+    fn launches(&self, ins: &[TensorDesc], _: &[TensorDesc], _: DeviceCaps) -> Launches {
         Ok(partwise("unary.wgsl", self.code(), 1, &ins[0]))
     }
     fn splits(&self) -> bool {
@@ -141,12 +136,7 @@ impl OpKernel for BinaryOp {
             .collect();
         vec![HostTensor::f32(&a.shape, v)]
     }
-    fn launches(
-        &self,
-        ins: &[TensorDesc],
-        _: &[TensorDesc],
-        _: DeviceCaps,
-    ) -> Result<Vec<Launch>, OpError> {
+    fn launches(&self, ins: &[TensorDesc], _: &[TensorDesc], _: DeviceCaps) -> Launches {
         Ok(partwise("binary.wgsl", self.code(), 2, &ins[0]))
     }
     fn splits(&self) -> bool {
@@ -208,12 +198,7 @@ impl OpKernel for ChannelAffine {
         vec![HostTensor::f32(&x.shape, v)]
     }
 
-    fn launches(
-        &self,
-        ins: &[TensorDesc],
-        _: &[TensorDesc],
-        _: DeviceCaps,
-    ) -> Result<Vec<Launch>, OpError> {
+    fn launches(&self, ins: &[TensorDesc], _: &[TensorDesc], _: DeviceCaps) -> Launches {
         let x = &ins[0];
         let inner = x.row_len() as u32;
         let params = |n| AffineParams {

@@ -4,7 +4,7 @@
 
 use bytemuck::{Pod, Zeroable};
 
-use super::contract::{InputDtype, InputMeta, OpKernel, OutputMeta};
+use super::contract::{InputDtype, InputMeta, Launches, OpKernel, OutputMeta};
 use super::launch::{DeviceCaps, Launch, TensorDesc};
 use super::reduce::channel_shape;
 use super::{op_err, OpError};
@@ -58,12 +58,7 @@ impl OpKernel for GatherColumns {
         }
         vec![HostTensor::f32(&[ids.len(), r], y)]
     }
-    fn launches(
-        &self,
-        ins: &[TensorDesc],
-        _: &[TensorDesc],
-        _: DeviceCaps,
-    ) -> Result<Vec<Launch>, OpError> {
+    fn launches(&self, ins: &[TensorDesc], _: &[TensorDesc], _: DeviceCaps) -> Launches {
         let (x, k) = (&ins[0].shape, ins[1].shape[0]);
         let params = Params {
             r: x[0] as u32,

@@ -7,7 +7,7 @@
 
 use bytemuck::{Pod, Zeroable};
 
-use super::contract::{InputDtype, InputMeta, OpKernel, OutputMeta};
+use super::contract::{InputDtype, InputMeta, Launches, OpKernel, OutputMeta};
 use super::launch::{DeviceCaps, Launch, TensorDesc};
 use super::{op_err, OpError};
 use crate::tensor::{DType, HostTensor};
@@ -93,12 +93,7 @@ impl OpKernel for GaussianParams {
         vec![HostTensor::f32(&raw.shape, out)]
     }
 
-    fn launches(
-        &self,
-        ins: &[TensorDesc],
-        _: &[TensorDesc],
-        _: DeviceCaps,
-    ) -> Result<Vec<Launch>, OpError> {
+    fn launches(&self, ins: &[TensorDesc], _: &[TensorDesc], _: DeviceCaps) -> Launches {
         let [_, gy, gz] = self.grid;
         let k = ins[0].shape[0];
         let params = Params {

@@ -14,7 +14,7 @@ use std::sync::Arc;
 
 use bytemuck::{Pod, Zeroable};
 
-use super::contract::{InputDtype, InputMeta, OpKernel, OutputMeta};
+use super::contract::{InputDtype, InputMeta, Launches, OpKernel, OutputMeta};
 use super::gaussian::GAUSSIAN_LEN;
 use super::launch::{
     const_f32, unused, Bind, DeviceCaps, Launch, TensorDesc, UNIFORM_ARRAY_FLOATS,
@@ -307,12 +307,7 @@ impl OpKernel for HeadSplat {
         self.cpu_planes(ins[0], ins[1], ins[2], threads, true)
     }
 
-    fn launches(
-        &self,
-        ins: &[TensorDesc],
-        _: &[TensorDesc],
-        _: DeviceCaps,
-    ) -> Result<Vec<Launch>, OpError> {
+    fn launches(&self, ins: &[TensorDesc], _: &[TensorDesc], _: DeviceCaps) -> Launches {
         let (f, k) = (&ins[0].shape, ins[1].shape[0]);
         let u = self.upsample;
         let out = [f[1] * u, f[2] * u, f[3] * u];

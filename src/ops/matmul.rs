@@ -10,7 +10,7 @@ use std::sync::Arc;
 
 use bytemuck::{Pod, Zeroable};
 
-use super::contract::{InputMeta, OpKernel, OutputMeta};
+use super::contract::{InputMeta, Launches, OpKernel, OutputMeta};
 use super::fast;
 use super::launch::{unused, Bind, DeviceCaps, Launch, TensorDesc};
 use super::{op_err, OpError};
@@ -54,12 +54,7 @@ impl OpKernel for MatMul {
     fn cpu_fast(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
         vec![fast::matmul(ins[0], ins[1], None, false)]
     }
-    fn launches(
-        &self,
-        ins: &[TensorDesc],
-        outs: &[TensorDesc],
-        _: DeviceCaps,
-    ) -> Result<Vec<Launch>, OpError> {
+    fn launches(&self, ins: &[TensorDesc], outs: &[TensorDesc], _: DeviceCaps) -> Launches {
         let (a, b) = (&ins[0], &ins[1]);
         if !b.is_single() {
             return op_err(format!(
@@ -238,12 +233,7 @@ impl OpKernel for Linear {
         )]
     }
 
-    fn launches(
-        &self,
-        ins: &[TensorDesc],
-        outs: &[TensorDesc],
-        _: DeviceCaps,
-    ) -> Result<Vec<Launch>, OpError> {
+    fn launches(&self, ins: &[TensorDesc], outs: &[TensorDesc], _: DeviceCaps) -> Launches {
         let (x, y) = (&ins[0], &outs[0]);
         let wt = self.weight_t();
         let b = Bind::Const(Arc::new(wt.to_bytes()));

@@ -29,7 +29,7 @@ use std::sync::Arc;
 use thiserror::Error;
 
 use crate::tensor::{DType, HostTensor};
-pub use contract::{InputDtype, InputMeta, OpKernel, OutputMeta};
+pub use contract::{InputDtype, InputMeta, Launches, OpKernel, OutputMeta};
 pub use launch::{Bind, DeviceCaps, Launch, TensorDesc};
 
 /// An operator's shape, dtype or size error.
@@ -123,12 +123,7 @@ impl Op {
 
     /// The kernel launches of this op on the GPU; a split tensor is refused here for
     /// the ops that cannot take one.
-    pub fn launches(
-        &self,
-        ins: &[TensorDesc],
-        outs: &[TensorDesc],
-        caps: DeviceCaps,
-    ) -> Result<Vec<Launch>, OpError> {
+    pub fn launches(&self, ins: &[TensorDesc], outs: &[TensorDesc], caps: DeviceCaps) -> Launches {
         if !self.0.splits() {
             for (i, t) in ins.iter().chain(outs).enumerate() {
                 if !t.is_single() {

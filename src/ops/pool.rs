@@ -3,7 +3,7 @@
 
 use bytemuck::{Pod, Zeroable};
 
-use super::contract::{InputDtype, InputMeta, OpKernel, OutputMeta};
+use super::contract::{InputDtype, InputMeta, Launches, OpKernel, OutputMeta};
 use super::launch::{DeviceCaps, Launch, TensorDesc};
 use super::{op_err, OpError};
 use crate::tensor::HostTensor;
@@ -81,12 +81,7 @@ impl OpKernel for MaxPool2d {
         }
         vec![HostTensor::f32(&s, y)]
     }
-    fn launches(
-        &self,
-        ins: &[TensorDesc],
-        outs: &[TensorDesc],
-        _: DeviceCaps,
-    ) -> Result<Vec<Launch>, OpError> {
+    fn launches(&self, ins: &[TensorDesc], outs: &[TensorDesc], _: DeviceCaps) -> Launches {
         let (x, y) = (&ins[0].shape, &outs[0].shape);
         let params = PoolParams {
             c: x[0] as u32,
@@ -168,12 +163,7 @@ impl OpKernel for MaxAxis {
         }
         vec![HostTensor::f32(&s, y)]
     }
-    fn launches(
-        &self,
-        ins: &[TensorDesc],
-        _: &[TensorDesc],
-        _: DeviceCaps,
-    ) -> Result<Vec<Launch>, OpError> {
+    fn launches(&self, ins: &[TensorDesc], _: &[TensorDesc], _: DeviceCaps) -> Launches {
         let (outer, n, inner) = around(&ins[0].shape, self.axis);
         let params = AxisParams {
             outer: outer as u32,

@@ -3,7 +3,7 @@
 
 use bytemuck::{Pod, Zeroable};
 
-use super::contract::{InputDtype, InputMeta, OpKernel, OutputMeta};
+use super::contract::{InputDtype, InputMeta, Launches, OpKernel, OutputMeta};
 use super::launch::{const_f32, DeviceCaps, Launch, TensorDesc};
 use super::{op_err, OpError};
 use crate::tensor::{DType, HostTensor};
@@ -93,12 +93,7 @@ impl OpKernel for LayerNorm {
         vec![HostTensor::f32(&x.shape, y)]
     }
 
-    fn launches(
-        &self,
-        ins: &[TensorDesc],
-        _: &[TensorDesc],
-        _: DeviceCaps,
-    ) -> Result<Vec<Launch>, OpError> {
+    fn launches(&self, ins: &[TensorDesc], _: &[TensorDesc], _: DeviceCaps) -> Launches {
         let x = &ins[0].shape;
         let s: usize = x[1..].iter().product();
         let params = NormParams {
@@ -146,12 +141,7 @@ impl OpKernel for Softmax {
         }
         vec![HostTensor::f32(&x.shape, y)]
     }
-    fn launches(
-        &self,
-        ins: &[TensorDesc],
-        _: &[TensorDesc],
-        _: DeviceCaps,
-    ) -> Result<Vec<Launch>, OpError> {
+    fn launches(&self, ins: &[TensorDesc], _: &[TensorDesc], _: DeviceCaps) -> Launches {
         Ok(vec![channel_launch("softmax.wgsl", &ins[0].shape)])
     }
 }
@@ -185,12 +175,7 @@ impl OpKernel for Argmax {
             .collect();
         vec![HostTensor::u32(&x.shape[1..], labels)]
     }
-    fn launches(
-        &self,
-        ins: &[TensorDesc],
-        _: &[TensorDesc],
-        _: DeviceCaps,
-    ) -> Result<Vec<Launch>, OpError> {
+    fn launches(&self, ins: &[TensorDesc], _: &[TensorDesc], _: DeviceCaps) -> Launches {
         Ok(vec![channel_launch("argmax.wgsl", &ins[0].shape)])
     }
 }

@@ -10,7 +10,7 @@
 
 use bytemuck::{Pod, Zeroable};
 
-use super::contract::{InputMeta, OpKernel, OutputMeta};
+use super::contract::{InputMeta, Launches, OpKernel, OutputMeta};
 use super::launch::{DeviceCaps, Launch, TensorDesc};
 use super::{op_err, OpError};
 use crate::tensor::{DType, HostTensor};
@@ -72,12 +72,7 @@ impl OpKernel for TopK {
         ]
     }
 
-    fn launches(
-        &self,
-        ins: &[TensorDesc],
-        _: &[TensorDesc],
-        _: DeviceCaps,
-    ) -> Result<Vec<Launch>, OpError> {
+    fn launches(&self, ins: &[TensorDesc], _: &[TensorDesc], _: DeviceCaps) -> Launches {
         let n = ins[0].numel();
         let chunks = n.div_ceil(CHUNK);
         let params = |shift: u32| Params {

@@ -5,7 +5,7 @@
 
 use bytemuck::{Pod, Zeroable};
 
-use super::contract::{InputDtype, InputMeta, OpKernel, OutputMeta};
+use super::contract::{InputDtype, InputMeta, Launches, OpKernel, OutputMeta};
 use super::launch::{DeviceCaps, Launch, TensorDesc};
 use super::{op_err, OpError};
 use crate::tensor::HostTensor;
@@ -91,12 +91,7 @@ impl OpKernel for Upsample3d {
     fn cpu(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
         vec![trilinear_cpu(ins[0], self.factor)]
     }
-    fn launches(
-        &self,
-        ins: &[TensorDesc],
-        outs: &[TensorDesc],
-        _: DeviceCaps,
-    ) -> Result<Vec<Launch>, OpError> {
+    fn launches(&self, ins: &[TensorDesc], outs: &[TensorDesc], _: DeviceCaps) -> Launches {
         let params = Params {
             shape: ins[0].dims(),
             factor: self.factor as u32,

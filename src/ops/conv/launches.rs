@@ -10,7 +10,7 @@ use bytemuck::{Pod, Zeroable};
 use super::schedule::{tiled_steps, TILE_OC, TILE_WEIGHTS};
 use super::{Conv, Geom};
 use crate::ops::launch::{unused, Bind, Launch, TensorDesc, WORKGROUP_SIZE};
-use crate::ops::{op_err, OpError};
+use crate::ops::{op_err, Launches};
 use crate::tensor::DType;
 
 /// The geometry both direct kernels' `Params` start with (`ConvGeom` of
@@ -206,12 +206,7 @@ impl Conv {
 
     /// conv.wgsl: one launch per (output part, input part); later input parts add onto
     /// the output.
-    pub(super) fn direct_launches(
-        &self,
-        g: &Geom,
-        x: &TensorDesc,
-        y: &TensorDesc,
-    ) -> Result<Vec<Launch>, OpError> {
+    pub(super) fn direct_launches(&self, g: &Geom, x: &TensorDesc, y: &TensorDesc) -> Launches {
         if self.out == DType::F16 && !x.is_single() {
             return op_err(format!(
                 "conv input {:?} exceeds one storage binding: an f16 output then needs an \
@@ -253,7 +248,7 @@ impl Conv {
         x: &TensorDesc,
         y: &TensorDesc,
         scratch_desc: Option<&TensorDesc>,
-    ) -> Result<Vec<Launch>, OpError> {
+    ) -> Launches {
         // A 1x1 stride-1 conv sees the spatial axes as one.
         let flattened;
         let g = if flat {

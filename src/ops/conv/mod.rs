@@ -25,9 +25,9 @@
 
 use std::sync::Arc;
 
-use super::contract::{InputDtype, InputMeta, OpKernel, OutputMeta};
+use super::contract::{InputDtype, InputMeta, Launches, OpKernel, OutputMeta};
 use super::fast;
-use super::launch::{DeviceCaps, Launch, TensorDesc};
+use super::launch::{DeviceCaps, TensorDesc};
 use super::{op_err, OpError};
 use crate::tensor::{DType, HostTensor};
 use schedule::{Kernel, TILE_OC};
@@ -299,12 +299,7 @@ impl OpKernel for Conv {
     }
 
     /// Launches on `x` giving `outs` (`y`, and the scratch of an f16 output).
-    fn launches(
-        &self,
-        ins: &[TensorDesc],
-        outs: &[TensorDesc],
-        caps: DeviceCaps,
-    ) -> Result<Vec<Launch>, OpError> {
+    fn launches(&self, ins: &[TensorDesc], outs: &[TensorDesc], caps: DeviceCaps) -> Launches {
         let (x, y) = (&ins[0], &outs[0]);
         let g = self.geom(&x.shape)?;
         match schedule::kernel(&g, caps, x.is_single() && y.is_single()) {

@@ -7,7 +7,7 @@ use bytemuck::{Pod, Zeroable};
 
 use super::{cost_words, directions, sum_words, Aggregate, Cost, LrCheck, Texture, Wta};
 use crate::ops::launch::{Bind, Launch, TensorDesc};
-use crate::ops::{op_err, OpError};
+use crate::ops::{op_err, Launches, OpError};
 
 /// The uniform of the whole-image kernels (stereo_census.wgsl, stereo_median.wgsl).
 #[repr(C)]
@@ -106,7 +106,7 @@ fn whole_image<P: Pod>(
     params: &P,
     inputs: usize,
     ins: &[TensorDesc],
-) -> Result<Vec<Launch>, OpError> {
+) -> Launches {
     single(stage, &ins[0], what)?;
     let (w, h) = size(&ins[0]);
     Ok(vec![Launch::new(shader, "main", params)
@@ -133,7 +133,7 @@ fn per_band<P: Pod>(
         .collect()
 }
 
-pub(super) fn census(ins: &[TensorDesc], outs: &[TensorDesc]) -> Result<Vec<Launch>, OpError> {
+pub(super) fn census(ins: &[TensorDesc], outs: &[TensorDesc]) -> Launches {
     let (w, h) = size(&ins[0]);
     let params = ImageParams { w, h };
     let launches = whole_image("census", "image", "stereo_census.wgsl", &params, 1, ins)?;
@@ -141,7 +141,7 @@ pub(super) fn census(ins: &[TensorDesc], outs: &[TensorDesc]) -> Result<Vec<Laun
     Ok(launches)
 }
 
-pub(super) fn median3(ins: &[TensorDesc]) -> Result<Vec<Launch>, OpError> {
+pub(super) fn median3(ins: &[TensorDesc]) -> Launches {
     let (w, h) = size(&ins[0]);
     let params = ImageParams { w, h };
     whole_image(
@@ -154,7 +154,7 @@ pub(super) fn median3(ins: &[TensorDesc]) -> Result<Vec<Launch>, OpError> {
     )
 }
 
-pub(super) fn lr_check(op: &LrCheck, ins: &[TensorDesc]) -> Result<Vec<Launch>, OpError> {
+pub(super) fn lr_check(op: &LrCheck, ins: &[TensorDesc]) -> Launches {
     let (w, h) = size(&ins[0]);
     let params = LrCheckParams {
         w,
@@ -171,7 +171,7 @@ pub(super) fn lr_check(op: &LrCheck, ins: &[TensorDesc]) -> Result<Vec<Launch>, 
     )
 }
 
-pub(super) fn texture(op: &Texture, ins: &[TensorDesc]) -> Result<Vec<Launch>, OpError> {
+pub(super) fn texture(op: &Texture, ins: &[TensorDesc]) -> Launches {
     let (w, h) = size(&ins[0]);
     let params = TextureParams {
         w,
@@ -182,11 +182,7 @@ pub(super) fn texture(op: &Texture, ins: &[TensorDesc]) -> Result<Vec<Launch>, O
 }
 
 /// One launch per part (band of rows) of the cost volume.
-pub(super) fn cost(
-    op: &Cost,
-    ins: &[TensorDesc],
-    outs: &[TensorDesc],
-) -> Result<Vec<Launch>, OpError> {
+pub(super) fn cost(op: &Cost, ins: &[TensorDesc], outs: &[TensorDesc]) -> Launches {
     single("stereo_cost", &ins[0], "left census")?;
     single("stereo_cost", &ins[1], "right census")?;
     let w = ins[0].shape[1];
@@ -208,11 +204,7 @@ pub(super) fn cost(
 }
 
 /// One launch per part (band of rows) of the path sums.
-pub(super) fn wta(
-    op: &Wta,
-    ins: &[TensorDesc],
-    outs: &[TensorDesc],
-) -> Result<Vec<Launch>, OpError> {
+pub(super) fn wta(op: &Wta, ins: &[TensorDesc], outs: &[TensorDesc]) -> Launches {
     single("sgm_wta", &outs[0], "disparity")?;
     let w = ins[0].shape[1];
     let params = |rows: &Range<usize>| WtaParams {
@@ -249,11 +241,7 @@ const LOOP_BUDGET: usize = 60_000;
 
 /// The path walks, band by band and direction by direction, each cut into launches
 /// under the loop budget.
-pub(super) fn aggregate(
-    g: &Aggregate,
-    ins: &[TensorDesc],
-    outs: &[TensorDesc],
-) -> Result<Vec<Launch>, OpError> {
+pub(super) fn aggregate(g: &Aggregate, ins: &[TensorDesc], outs: &[TensorDesc]) -> Launches {
     single("sgm_aggregate", &outs[1], "path carry")?;
     single("sgm_aggregate", &outs[3], "path state")?;
     let (cost, sums) = (&ins[0], &outs[0]);

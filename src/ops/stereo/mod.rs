@@ -19,8 +19,8 @@
 mod launches;
 pub mod reference;
 
-use super::contract::{InputDtype, InputMeta, OpKernel, OutputMeta};
-use super::launch::{DeviceCaps, Launch, TensorDesc};
+use super::contract::{InputDtype, InputMeta, Launches, OpKernel, OutputMeta};
+use super::launch::{DeviceCaps, TensorDesc};
 use super::{op_err, OpError};
 use crate::tensor::{DType, HostTensor};
 pub use reference::gray;
@@ -160,12 +160,7 @@ impl OpKernel for Census {
     fn cpu(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
         vec![reference::census(ins[0])]
     }
-    fn launches(
-        &self,
-        ins: &[TensorDesc],
-        outs: &[TensorDesc],
-        _: DeviceCaps,
-    ) -> Result<Vec<Launch>, OpError> {
+    fn launches(&self, ins: &[TensorDesc], outs: &[TensorDesc], _: DeviceCaps) -> Launches {
         launches::census(ins, outs)
     }
     fn flops(&self, _ins: &[&[usize]], outs: &[&[usize]]) -> u64 {
@@ -196,12 +191,7 @@ impl OpKernel for Cost {
     fn cpu(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
         vec![reference::cost(ins[0], ins[1], self.disparities)]
     }
-    fn launches(
-        &self,
-        ins: &[TensorDesc],
-        outs: &[TensorDesc],
-        _: DeviceCaps,
-    ) -> Result<Vec<Launch>, OpError> {
+    fn launches(&self, ins: &[TensorDesc], outs: &[TensorDesc], _: DeviceCaps) -> Launches {
         launches::cost(self, ins, outs)
     }
     fn flops(&self, _ins: &[&[usize]], outs: &[&[usize]]) -> u64 {
@@ -237,12 +227,7 @@ impl OpKernel for Aggregate {
             state,
         ]
     }
-    fn launches(
-        &self,
-        ins: &[TensorDesc],
-        outs: &[TensorDesc],
-        _: DeviceCaps,
-    ) -> Result<Vec<Launch>, OpError> {
+    fn launches(&self, ins: &[TensorDesc], outs: &[TensorDesc], _: DeviceCaps) -> Launches {
         launches::aggregate(self, ins, outs)
     }
     fn flops(&self, _ins: &[&[usize]], outs: &[&[usize]]) -> u64 {
@@ -277,12 +262,7 @@ impl OpKernel for Wta {
         let (l, r) = reference::wta(ins[0], self.disparities, self.uniqueness);
         vec![l, r]
     }
-    fn launches(
-        &self,
-        ins: &[TensorDesc],
-        outs: &[TensorDesc],
-        _: DeviceCaps,
-    ) -> Result<Vec<Launch>, OpError> {
+    fn launches(&self, ins: &[TensorDesc], outs: &[TensorDesc], _: DeviceCaps) -> Launches {
         launches::wta(self, ins, outs)
     }
     fn flops(&self, _ins: &[&[usize]], outs: &[&[usize]]) -> u64 {
@@ -310,12 +290,7 @@ impl OpKernel for LrCheck {
     fn cpu(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
         vec![reference::lr_check(ins[0], ins[1], self.max_diff)]
     }
-    fn launches(
-        &self,
-        ins: &[TensorDesc],
-        _: &[TensorDesc],
-        _: DeviceCaps,
-    ) -> Result<Vec<Launch>, OpError> {
+    fn launches(&self, ins: &[TensorDesc], _: &[TensorDesc], _: DeviceCaps) -> Launches {
         launches::lr_check(self, ins)
     }
     fn flops(&self, _ins: &[&[usize]], outs: &[&[usize]]) -> u64 {
@@ -345,12 +320,7 @@ impl OpKernel for Texture {
     fn cpu(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
         vec![reference::texture(ins[0], ins[1], self.min_contrast)]
     }
-    fn launches(
-        &self,
-        ins: &[TensorDesc],
-        _: &[TensorDesc],
-        _: DeviceCaps,
-    ) -> Result<Vec<Launch>, OpError> {
+    fn launches(&self, ins: &[TensorDesc], _: &[TensorDesc], _: DeviceCaps) -> Launches {
         launches::texture(self, ins)
     }
     fn flops(&self, _ins: &[&[usize]], outs: &[&[usize]]) -> u64 {
@@ -371,12 +341,7 @@ impl OpKernel for Median3 {
     fn cpu(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
         vec![reference::median3(ins[0])]
     }
-    fn launches(
-        &self,
-        ins: &[TensorDesc],
-        _: &[TensorDesc],
-        _: DeviceCaps,
-    ) -> Result<Vec<Launch>, OpError> {
+    fn launches(&self, ins: &[TensorDesc], _: &[TensorDesc], _: DeviceCaps) -> Launches {
         launches::median3(ins)
     }
     fn flops(&self, _ins: &[&[usize]], outs: &[&[usize]]) -> u64 {
