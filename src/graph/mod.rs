@@ -1,10 +1,13 @@
 //! Operator graphs: a builder with shape inference, a topological order, a memory
 //! plan, and two executors (GPU and CPU) that run the same graph.
 
+mod bind;
 pub mod cpu;
+pub mod dispatch;
 pub mod gpu;
 pub mod planner;
 pub mod profile;
+pub mod storage;
 
 use std::sync::Arc;
 
@@ -121,9 +124,10 @@ impl Graph {
     pub fn node(
         &mut self,
         name: &str,
-        op: Op,
+        op: impl Into<Op>,
         inputs: &[ValueId],
     ) -> Result<Vec<ValueId>, GraphError> {
+        let op = op.into();
         for v in inputs {
             if v.0 >= self.values.len() {
                 return Err(GraphError::UnknownValue(v.0));
@@ -160,7 +164,12 @@ impl Graph {
     }
 
     /// Adds a single-output node.
-    pub fn add(&mut self, name: &str, op: Op, inputs: &[ValueId]) -> Result<ValueId, GraphError> {
+    pub fn add(
+        &mut self,
+        name: &str,
+        op: impl Into<Op>,
+        inputs: &[ValueId],
+    ) -> Result<ValueId, GraphError> {
         Ok(self.node(name, op, inputs)?[0])
     }
 
