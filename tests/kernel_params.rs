@@ -15,8 +15,7 @@ use sphere::gpu::pipelines::{
 use sphere::gpu::shaders;
 use sphere::graph::dispatch::{self, DeviceLimits};
 use sphere::graph::storage;
-use sphere::model::build::Builder;
-use sphere::model::{image, lift, phe, sgi, tpv, voxel, Config, Weights};
+use sphere::model::{engine, Config, EngineOptions, Precision, Weights};
 use sphere::ops::launch::{DeviceCaps, Launch};
 use sphere::stereo::{sgm_graph, SgmConfig};
 use sphere::{DType, Graph};
@@ -26,43 +25,17 @@ const MAX_BINDING: u64 = 128 << 20;
 
 /// The engine's two graphs (image encoder, scene), as `Engine::new` builds them.
 fn model_graphs(cfg: &Config, w: &Weights, storage: DType, keep_stages: bool) -> [Graph; 2] {
-    let mut g = Graph::new();
-    let pixels = g.input("pixels", &[cfg.image_height, cfg.image_width], DType::U32);
-    let mut b = Builder::new(&mut g, w, storage);
-    let f_img = image::encoder(&mut b, cfg, pixels).unwrap();
-    g.output(f_img);
-    let f_shape = g.value(f_img).shape.clone();
-    let image = g;
-
-    let mut g = Graph::new();
-    let t = cfg.frames.len();
-    let features = g.input(
-        "features",
-        &[t, f_shape[0], f_shape[1], f_shape[2]],
-        storage,
-    );
-    let projections = g.input("projections", &[t, 16], DType::F32);
-    let [x, y, z] = cfg.feature_grid;
-    let occupancy = cfg
-        .depth_branch
-        .then(|| g.input("O", &[1, x, y, z], DType::F32));
-    let mut b = Builder::new(&mut g, w, storage);
-    let (f_lift, fov) = lift::lift(&mut b, cfg, features, projections).unwrap();
-    let f3d = lift::fuse(&mut b, cfg, f_lift, occupancy).unwrap();
-    let f_voxel = voxel::voxel_branch(&mut b, f3d).unwrap();
-    let (f_fused, m_sim) = tpv::tpv_branch(&mut b, cfg, f3d, f_voxel).unwrap();
-    let (_, f_anc, gaussians) = sgi::anchors_and_gaussians(&mut b, cfg, f_fused, m_sim).unwrap();
-    let labels = phe::head(&mut b, cfg, f_fused, f_anc, gaussians, true, keep_stages).unwrap();
-    let stages = std::mem::take(&mut b.stages);
-    for v in [labels, fov, m_sim] {
-        g.output(v);
-    }
-    if keep_stages {
-        for (_, v) in stages {
-            g.output(v);
-        }
-    }
-    [image, g]
+    let options = EngineOptions {
+        precision: if storage == DType::F16 {
+            Precision::F16
+        } else {
+            Precision::F32
+        },
+        keep_stages,
+        ..Default::default()
+    };
+    let graphs = engine::model_graphs(cfg, w, options).unwrap();
+    [graphs.image, graphs.scene]
 }
 
 /// Checks every launch of `graph` on devices with and without subgroups; records the

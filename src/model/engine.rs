@@ -221,6 +221,109 @@ impl SceneOutputs {
     }
 }
 
+/// The engine's two graphs before they meet a backend: the image encoder (input
+/// `pixels`) and the scene graph (inputs `features`, `projections` and, with the depth
+/// branch, `O`), whose outputs are named by `outputs`.
+pub struct ModelGraphs {
+    pub image: Graph,
+    pub pixels: ValueId,
+    pub scene: Graph,
+    pub features: ValueId,
+    pub projections: ValueId,
+    pub occupancy: Option<ValueId>,
+    /// Names of the scene graph's outputs, in output order.
+    pub outputs: Vec<String>,
+}
+
+/// Checks the weights against `config` and builds the engine's graphs (what
+/// [`Engine::new`] runs; tests inspect their launches without a device).
+pub fn model_graphs(
+    config: &Config,
+    weights: &Weights,
+    options: EngineOptions,
+) -> Result<ModelGraphs, EngineError> {
+    weights.check(config)?;
+    let cfg = config;
+
+    let mut g = Graph::new();
+    let pixels = g.input("pixels", &[cfg.image_height, cfg.image_width], DType::U32);
+    let mut b = Builder::new(&mut g, weights, options.precision.storage());
+    let f_img = image::encoder(&mut b, cfg, pixels)?;
+    g.output(f_img);
+    let f_shape = g.value(f_img).shape.clone();
+    let image = g;
+
+    let mut g = Graph::new();
+    let t = cfg.frames.len();
+    let features = g.input(
+        "features",
+        &[t, f_shape[0], f_shape[1], f_shape[2]],
+        options.precision.storage(),
+    );
+    let projections = g.input(
+        "projections",
+        &[t, crate::ops::lift::PROJ_STRIDE],
+        DType::F32,
+    );
+    let [x, y, z] = cfg.feature_grid;
+    let occupancy = cfg
+        .depth_branch
+        .then(|| g.input("O", &[1, x, y, z], DType::F32));
+    let mut b = Builder::new(&mut g, weights, options.precision.storage());
+    let (f_lift, fov) = lift::lift(&mut b, cfg, features, projections)?;
+    let f3d = lift::fuse(&mut b, cfg, f_lift, occupancy)?;
+    let f_voxel = voxel::voxel_branch(&mut b, f3d)?;
+    let (f_fused, m_sim) = tpv::tpv_branch(&mut b, cfg, f3d, f_voxel)?;
+    let (p_anc, f_anc, gaussians) = sgi::anchors_and_gaussians(&mut b, cfg, f_fused, m_sim)?;
+    let labels = phe::head(
+        &mut b,
+        cfg,
+        f_fused,
+        f_anc,
+        gaussians,
+        options.with_gaussians,
+        options.keep_stages,
+    )?;
+    let stages = std::mem::take(&mut b.stages);
+    let mut outputs = Vec::new();
+    // F_exp ([K, N (L+1)^2], small) gives each Gaussian's class and M_sim (one value
+    // a feature voxel) each anchor's score, for the viewer.
+    let f_exp = stages
+        .iter()
+        .find(|(n, _)| n == "F_exp")
+        .map(|(_, v)| *v)
+        .expect("the head records F_exp");
+    let fixed = SceneOutputs::NAMES.map(|name| match name {
+        "labels" => labels,
+        "fov_mask" => fov,
+        "P_anc" => p_anc,
+        "gaussians" => gaussians,
+        "F_exp" => f_exp,
+        _ => m_sim,
+    });
+    for (name, v) in SceneOutputs::NAMES.iter().zip(fixed) {
+        g.output(v);
+        outputs.push(name.to_string());
+    }
+    if options.keep_stages {
+        for (name, v) in stages {
+            if !g.outputs.contains(&v) {
+                g.output(v);
+                outputs.push(name);
+            }
+        }
+    }
+    Ok(ModelGraphs {
+        image,
+        pixels,
+        scene: g,
+        features,
+        projections,
+        occupancy,
+        outputs,
+    })
+}
+
 impl Engine {
     /// Checks the weights against `config`, builds both graphs on `backend`.
     pub fn new(
@@ -229,88 +332,19 @@ impl Engine {
         weights: &Weights,
         options: EngineOptions,
     ) -> Result<Self, EngineError> {
-        weights.check(config)?;
-        let cfg = config;
-
-        let mut g = Graph::new();
-        let pixels = g.input("pixels", &[cfg.image_height, cfg.image_width], DType::U32);
-        let mut b = Builder::new(&mut g, weights, options.precision.storage());
-        let f_img = image::encoder(&mut b, cfg, pixels)?;
-        g.output(f_img);
-        let f_shape = g.value(f_img).shape.clone();
-        let image = backend.executor(g)?;
-
-        let mut g = Graph::new();
-        let t = cfg.frames.len();
-        let features = g.input(
-            "features",
-            &[t, f_shape[0], f_shape[1], f_shape[2]],
-            options.precision.storage(),
-        );
-        let projections = g.input(
-            "projections",
-            &[t, crate::ops::lift::PROJ_STRIDE],
-            DType::F32,
-        );
-        let [x, y, z] = cfg.feature_grid;
-        let occupancy = cfg
-            .depth_branch
-            .then(|| g.input("O", &[1, x, y, z], DType::F32));
-        let mut b = Builder::new(&mut g, weights, options.precision.storage());
-        let (f_lift, fov) = lift::lift(&mut b, cfg, features, projections)?;
-        let f3d = lift::fuse(&mut b, cfg, f_lift, occupancy)?;
-        let f_voxel = voxel::voxel_branch(&mut b, f3d)?;
-        let (f_fused, m_sim) = tpv::tpv_branch(&mut b, cfg, f3d, f_voxel)?;
-        let (p_anc, f_anc, gaussians) = sgi::anchors_and_gaussians(&mut b, cfg, f_fused, m_sim)?;
-        let labels = phe::head(
-            &mut b,
-            cfg,
-            f_fused,
-            f_anc,
-            gaussians,
-            options.with_gaussians,
-            options.keep_stages,
-        )?;
-        let stages = std::mem::take(&mut b.stages);
-        let mut outputs = Vec::new();
-        // F_exp ([K, N (L+1)^2], small) gives each Gaussian's class and M_sim (one value
-        // a feature voxel) each anchor's score, for the viewer.
-        let f_exp = stages
-            .iter()
-            .find(|(n, _)| n == "F_exp")
-            .map(|(_, v)| *v)
-            .expect("the head records F_exp");
-        let fixed = SceneOutputs::NAMES.map(|name| match name {
-            "labels" => labels,
-            "fov_mask" => fov,
-            "P_anc" => p_anc,
-            "gaussians" => gaussians,
-            "F_exp" => f_exp,
-            _ => m_sim,
-        });
-        for (name, v) in SceneOutputs::NAMES.iter().zip(fixed) {
-            g.output(v);
-            outputs.push(name.to_string());
-        }
-        if options.keep_stages {
-            for (name, v) in stages {
-                if !g.outputs.contains(&v) {
-                    g.output(v);
-                    outputs.push(name);
-                }
-            }
-        }
-        let scene = backend.executor(g)?;
+        let graphs = model_graphs(config, weights, options)?;
+        let image = backend.executor(graphs.image)?;
+        let scene = backend.executor(graphs.scene)?;
         Ok(Self {
-            config: cfg.clone(),
+            config: config.clone(),
             options,
             image,
-            image_input: pixels,
+            image_input: graphs.pixels,
             scene,
-            features,
-            projections,
-            occupancy,
-            outputs,
+            features: graphs.features,
+            projections: graphs.projections,
+            occupancy: graphs.occupancy,
+            outputs: graphs.outputs,
             last_profile: None,
         })
     }
