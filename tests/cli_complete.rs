@@ -210,6 +210,7 @@ fn complete_then_eval_and_outputs_equal_the_library() {
             m.map(|projection| View {
                 image: sphere::data::image::read_rgb(&seq.image((3 + off) as u32)).unwrap(),
                 projection,
+                source: None,
             })
         })
         .collect();
@@ -533,4 +534,49 @@ fn the_library_job_equals_the_cli() {
         .expect("20 classes against KITTI-360's 19");
     assert!(err.to_string().contains("predicts 20 classes"), "{err}");
     assert!(!bad.out.join("sequences").exists());
+}
+
+/// A sequence run in order encodes each image once: past views reuse the features of
+/// their source file, with the same labels, V_voxel and V_gauss as encoding every view, on the
+/// tests' adapter and on the cpu backend.
+#[test]
+fn each_image_is_encoded_once_per_sequence() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("data");
+    make_sequence(&data, FRAMES);
+    let weights = Weights::read(&weights_path()).unwrap();
+    let cfg = weights.config.clone().unwrap();
+    assert_eq!(cfg.frames, vec![0, -1]);
+    let root = sphere::input::DatasetRoot::open(&data, None).unwrap();
+    for backend in [Backend::Gpu(common::ctx().clone()), Backend::Cpu] {
+        let mut runs = Vec::new();
+        for reuse in [true, false] {
+            let options = EngineOptions {
+                reuse_images: reuse,
+                keep_stages: true,
+                ..Default::default()
+            };
+            let mut engine = Engine::new(&backend, &cfg, &weights, options).unwrap();
+            let mut loader =
+                sphere::input::FrameLoader::new(&root, &cfg, sphere::input::DepthSource::Velodyne);
+            let mut out = Vec::new();
+            for frame in 0..FRAMES {
+                let input = loader
+                    .load(&sphere::input::JobFrame {
+                        sequence: "00".into(),
+                        frame,
+                    })
+                    .unwrap();
+                let p = engine.run(&input).unwrap();
+                // V_SSC = V_voxel + V_gauss.
+                let stage = |n: &str| p.stages[n].to_bytes();
+                out.push((p.labels.clone(), stage("V_voxel"), stage("V_gauss")));
+            }
+            // Frame 0 has no past view; every later frame reads the one before.
+            let want = if reuse { FRAMES } else { 2 * FRAMES - 1 };
+            assert_eq!(engine.images_encoded(), want as u64, "reuse {reuse}");
+            runs.push(out);
+        }
+        assert!(runs[0] == runs[1], "reused features changed the result");
+    }
 }

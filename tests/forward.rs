@@ -65,6 +65,7 @@ fn fixture_frame(cfg: &Config) -> FrameInput {
             m.map(|projection| View {
                 image: read_rgb(&seq.join(format!("image_2/{:06}.png", 1 + off))).unwrap(),
                 projection,
+                source: None,
             })
         })
         .collect();

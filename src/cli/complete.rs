@@ -74,6 +74,10 @@ pub struct CompleteArgs {
     /// Decode frames one after another instead of overlapping with the device.
     #[arg(long)]
     pub no_overlap: bool,
+    /// Encode every view again instead of reusing the features of images that earlier
+    /// frames encoded (the same labels; to measure the reuse).
+    #[arg(long)]
+    pub no_image_reuse: bool,
     /// Number of anchors K (default: the config's), for ablations.
     #[arg(long)]
     pub anchors: Option<usize>,
@@ -120,6 +124,7 @@ impl CompleteArgs {
         job.resume = self.resume;
         job.all_frames = self.all_frames;
         job.overlap = !self.no_overlap;
+        job.reuse_images = !self.no_image_reuse;
         job.with_gaussians = !self.no_gaussians;
         job.precision = self.precision;
         job.dataset = self.dataset;

@@ -173,6 +173,8 @@ pub struct Job {
     pub all_frames: bool,
     /// Decode the next frame while the device runs the current one.
     pub overlap: bool,
+    /// Reuse the encoded features of images earlier frames read (`EngineOptions`).
+    pub reuse_images: bool,
     /// Add the Gaussians' logits (off: V_voxel alone, an ablation).
     pub with_gaussians: bool,
     pub precision: Precision,
@@ -196,6 +198,7 @@ impl Job {
             resume: false,
             all_frames: false,
             overlap: true,
+            reuse_images: true,
             with_gaussians: true,
             precision: Precision::default(),
             dataset: None,
@@ -240,6 +243,7 @@ impl Job {
         let options = EngineOptions {
             with_gaussians: self.with_gaussians,
             precision: self.precision,
+            reuse_images: self.reuse_images,
             ..Default::default()
         };
         let engine = Engine::new(backend, &config, &weights, options)?;

@@ -82,9 +82,11 @@ impl FrameLoader {
         let mut views = Vec::with_capacity(self.config.frames.len());
         for &off in &self.config.frames {
             let view = if off == 0 {
+                let path = seq.image(f.frame);
                 Some(View {
-                    image: read_rgb(&seq.image(f.frame))?,
+                    image: read_rgb(&path)?,
                     projection: projection(&p2, &g.tr, None),
+                    source: Some(path),
                 })
             } else {
                 let t = f.frame as i64 + off;
@@ -115,6 +117,7 @@ impl FrameLoader {
                     Some(View {
                         image: read_rgb(&path)?,
                         projection: projection(&p2, &g.tr, Some((pose(t)?, pose(f.frame)?))),
+                        source: Some(path),
                     })
                 }
             };

@@ -4,7 +4,8 @@
 //! is fixed by the config's crop), and the scene graph (lifting to labels). Both are
 //! planned, compiled and uploaded once when the engine is built.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, VecDeque};
+use std::path::{Path, PathBuf};
 
 use thiserror::Error;
 
@@ -49,6 +50,10 @@ pub struct EngineOptions {
     pub keep_stages: bool,
     /// Add the Gaussians' logits to the voxel head's (off: V_voxel alone, an ablation).
     pub with_gaussians: bool,
+    /// Keep the encoded features of the images (by their source file) that later
+    /// frames' temporal windows read again: at most (largest past offset + 1) images,
+    /// the same bytes as encoding them again (off: encode every view).
+    pub reuse_images: bool,
     /// How activations are stored (SPEC §3): f32, or f16 with f32 arithmetic.
     pub precision: Precision,
 }
@@ -80,6 +85,7 @@ impl Default for EngineOptions {
             keep_stages: false,
             with_gaussians: true,
             precision: Precision::F32,
+            reuse_images: true,
         }
     }
 }
@@ -160,6 +166,10 @@ pub struct Engine {
     outputs: Vec<String>,
     /// Per-node times of the last `run` (image encoder summed over its frames).
     last_profile: Option<Profile>,
+    /// Encoded features (storage dtype) of recent source files, oldest first.
+    image_cache: VecDeque<(PathBuf, HostTensor)>,
+    /// Images the encoder has run on since the engine was built.
+    images_encoded: u64,
 }
 
 /// f16 tensors (f16 storage) as f32, others as they are.
@@ -346,6 +356,8 @@ impl Engine {
             occupancy: graphs.occupancy,
             outputs: graphs.outputs,
             last_profile: None,
+            image_cache: VecDeque::new(),
+            images_encoded: 0,
         })
     }
 
@@ -400,18 +412,29 @@ impl Engine {
         let mut shape = Vec::new();
         for (t, view) in frame.views.iter().enumerate() {
             let Some(view) = view else { continue };
-            let f = self.encode_stored(&view.image)?;
-            if let Some(p) = self.image.profile() {
-                match &mut image_profile {
-                    None => image_profile = Some(p.clone()),
-                    Some(acc) => {
-                        for (a, n) in acc.nodes.iter_mut().zip(&p.nodes) {
-                            a.seconds += n.seconds;
-                            a.flops += n.flops;
+            let cached = view.source.as_ref().and_then(|p| self.cached_image(p));
+            let f = match cached {
+                Some(f) => f,
+                None => {
+                    let f = self.encode_stored(&view.image)?;
+                    self.images_encoded += 1;
+                    if let Some(p) = self.image.profile() {
+                        match &mut image_profile {
+                            None => image_profile = Some(p.clone()),
+                            Some(acc) => {
+                                for (a, n) in acc.nodes.iter_mut().zip(&p.nodes) {
+                                    a.seconds += n.seconds;
+                                    a.flops += n.flops;
+                                }
+                            }
                         }
                     }
+                    if let Some(path) = &view.source {
+                        self.remember_image(path, &f);
+                    }
+                    f
                 }
-            }
+            };
             // Views stay in the storage dtype: the bytes are concatenated.
             let bytes = f.to_bytes();
             let buf = features.get_or_insert_with(|| {
@@ -473,6 +496,40 @@ impl Engine {
             }
         }
         Ok(pred)
+    }
+
+    /// Images the encoder has run on since the engine was built (views whose source
+    /// file was encoded within the window reuse those features and do not count).
+    pub fn images_encoded(&self) -> u64 {
+        self.images_encoded
+    }
+
+    /// Images kept for reuse: the span of the config's offsets, e.g. 13 for `full`'s
+    /// 0, -3, .., -12, so that a sequence run in order encodes each image once.
+    fn image_cache_capacity(&self) -> usize {
+        if !self.options.reuse_images {
+            return 0;
+        }
+        let oldest = self.config.frames.iter().copied().min().unwrap_or(0).min(0);
+        (1 - oldest) as usize
+    }
+
+    fn cached_image(&self, path: &Path) -> Option<HostTensor> {
+        self.image_cache
+            .iter()
+            .find(|(p, _)| p == path)
+            .map(|(_, f)| f.clone())
+    }
+
+    fn remember_image(&mut self, path: &Path, f: &HostTensor) {
+        let cap = self.image_cache_capacity();
+        if cap == 0 {
+            return;
+        }
+        while self.image_cache.len() >= cap {
+            self.image_cache.pop_front();
+        }
+        self.image_cache.push_back((path.to_path_buf(), f.clone()));
     }
 
     /// Per-node times of the last `run`: the image encoder's nodes (summed over the

@@ -15,6 +15,10 @@ pub struct View {
     pub image: RgbImage,
     /// `M_t = P2 T_t`, 3x4 row-major, rounded to f32 once from f64.
     pub projection: [f32; 12],
+    /// The file the image was read from, if any: the engine encodes each file once
+    /// while it stays inside the temporal window of the frames it runs (a sequence's
+    /// frames in order reuse their past images' features).
+    pub source: Option<std::path::PathBuf>,
 }
 
 /// Everything the network reads for one frame.

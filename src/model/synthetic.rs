@@ -90,6 +90,7 @@ pub fn synthetic_frame(cfg: &Config, seed: u64) -> FrameInput {
                         data,
                     },
                     projection,
+                    source: None,
                 }
             })
         })
