@@ -575,6 +575,19 @@ fn each_image_is_encoded_once_per_sequence() {
             // Frame 0 has no past view; every later frame reads the one before.
             let want = if reuse { FRAMES } else { 2 * FRAMES - 1 };
             assert_eq!(engine.images_encoded(), want as u64, "reuse {reuse}");
+            if reuse {
+                // The last frame again: both views reused, and the profile still holds
+                // the scene graph's nodes.
+                let last = sphere::input::JobFrame {
+                    sequence: "00".into(),
+                    frame: FRAMES - 1,
+                };
+                let again = engine.run(&loader.load(&last).unwrap()).unwrap();
+                assert_eq!(engine.images_encoded(), FRAMES as u64);
+                assert_eq!(again.labels, out.last().unwrap().0);
+                let profile = engine.profile().expect("a profile of the scene graph");
+                assert!(profile.nodes.iter().any(|n| n.name == "head"));
+            }
             runs.push(out);
         }
         assert!(runs[0] == runs[1], "reused features changed the result");

@@ -201,9 +201,6 @@ struct SceneOutputs {
 }
 
 impl SceneOutputs {
-    /// The fixed outputs, first in the graph's output list in this order.
-    const NAMES: [&'static str; 6] = ["labels", "fov_mask", "P_anc", "gaussians", "F_exp", "M_sim"];
-
     /// Names the executor's outputs (`names` in graph output order); `keep_all` keeps
     /// every output in `all` as well (the fixed ones are then copied).
     fn take(names: &[String], outs: Vec<HostTensor>, keep_all: bool) -> Self {
@@ -303,15 +300,15 @@ pub fn model_graphs(
         .find(|(n, _)| n == "F_exp")
         .map(|(_, v)| *v)
         .expect("the head records F_exp");
-    let fixed = SceneOutputs::NAMES.map(|name| match name {
-        "labels" => labels,
-        "fov_mask" => fov,
-        "P_anc" => p_anc,
-        "gaussians" => gaussians,
-        "F_exp" => f_exp,
-        _ => m_sim,
-    });
-    for (name, v) in SceneOutputs::NAMES.iter().zip(fixed) {
+    // The outputs `SceneOutputs::take` reads by name.
+    for (name, v) in [
+        ("labels", labels),
+        ("fov_mask", fov),
+        ("P_anc", p_anc),
+        ("gaussians", gaussians),
+        ("F_exp", f_exp),
+        ("M_sim", m_sim),
+    ] {
         g.output(v);
         outputs.push(name.to_string());
     }
@@ -459,13 +456,16 @@ impl Engine {
             inputs.push((o, &occ));
         }
         let outs = self.scene.run(&inputs)?;
-        self.last_profile = match (image_profile, self.scene.profile()) {
-            (Some(mut p), Some(scene)) => {
-                p.nodes.extend(scene.nodes.iter().cloned());
-                Some(p)
-            }
-            _ => None,
-        };
+        // Every view may have been reused (the same frame run again): then the
+        // profile holds the scene graph's nodes alone.
+        self.last_profile = self.scene.profile().map(|scene| {
+            let mut p = image_profile.unwrap_or(Profile {
+                nodes: Vec::new(),
+                source: scene.source,
+            });
+            p.nodes.extend(scene.nodes.iter().cloned());
+            p
+        });
         if self.options.keep_stages {
             stages.insert("O".into(), occ.clone());
         }
