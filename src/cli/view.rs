@@ -39,17 +39,12 @@ pub fn run(args: &ViewArgs) -> anyhow::Result<()> {
     };
     eprintln!("viewer on {}", backend.name());
     let (src, tmp) = args.frame.open(&backend)?;
-    let frames = src.files.frames.clone();
-    let index = frames
-        .iter()
-        .position(|&f| f == args.frame.frame)
-        .unwrap_or(0);
     let renderer = Renderer::new(&ctx.device, &ctx.queue, wgpu::TextureFormat::Rgba8Unorm);
     let mut app = App::new(
         src,
         tmp,
         renderer,
-        index,
+        args.frame.frame,
         args.script.iter().cloned().collect(),
     );
     app.load();

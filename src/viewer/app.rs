@@ -54,17 +54,18 @@ pub struct App {
 }
 
 impl App {
-    /// A viewer on the frames of `src`, starting at the frame at `index`; `script` runs
-    /// one action a frame once the window is up. `tmp` is kept alive with the viewer
-    /// (the demo data it shows).
+    /// A viewer on the frames of `src`, starting at frame `start` (the first frame when
+    /// the sequence has no such frame); `script` runs one action a frame once the window
+    /// is up. `tmp` is kept alive with the viewer (the demo data it shows).
     pub fn new(
         src: FrameSource,
         tmp: Option<tempfile::TempDir>,
         renderer: Renderer,
-        index: usize,
+        start: u32,
         script: VecDeque<String>,
     ) -> Self {
         let frames = src.files.frames.clone();
+        let index = frames.iter().position(|&f| f == start).unwrap_or(0);
         App {
             src,
             _tmp: tmp,
