@@ -402,9 +402,9 @@ def main(argv=None):
                         "scal_sem": L.sem_scal_loss(probs, tgt),
                         "scal_geo": L.geo_scal_loss(probs, tgt),
                         "orth": L.orth_loss(model.ssh.expand.weight),
-                        "align": (L.align_loss(a_vox.float(), a_gs.float())
-                                  if not args.no_gaussians else torch.zeros(())),
                     }
+                    if not args.no_gaussians:
+                        terms["align"] = L.align_loss(a_vox.float(), a_gs.float())
                     if args.anchor_guidance:
                         terms["guidance"] = args.anchor_guidance * L.anchor_guidance_loss(
                             m_sim.float(), feature_occupancy(gt, cfg))
