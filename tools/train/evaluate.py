@@ -99,14 +99,12 @@ def diagnose(cfg, out, gt):
     p = out["P_anc"]
     x, y, z = p // (Y * Z), (p // Z) % Y, p % Z
     g = gt.reshape(Xo, Yo, Zo)
-    anchor_gt = np.array([np.bincount(g[a * u:(a + 1) * u, b * u:(b + 1) * u, c * u:(c + 1) * u]
-                                      .reshape(-1), minlength=256).argmax()
-                          for a, b, c in zip(x.tolist(), y.tolist(), z.tolist())])
+    blocks = [g[a * u:(a + 1) * u, b * u:(b + 1) * u, c * u:(c + 1) * u].reshape(-1)
+              for a, b, c in zip(x.tolist(), y.tolist(), z.tolist())]
+    anchor_gt = np.array([np.bincount(blk, minlength=256).argmax() for blk in blocks])
     # Anchors whose feature voxel holds any occupied output voxel (its majority may still
     # be empty or ignored: surfaces with unobserved insides).
-    on_occupied = np.array([bool(((blk > 0) & (blk < 255)).any()) for blk in (
-        g[a * u:(a + 1) * u, b * u:(b + 1) * u, c * u:(c + 1) * u]
-        for a, b, c in zip(x.tolist(), y.tolist(), z.tolist()))])
+    on_occupied = np.array([bool(((blk > 0) & (blk < 255)).any()) for blk in blocks])
     vg = out["V_gauss"].numpy().reshape(cfg.classes, -1)
     vv = out["V_voxel"].numpy().reshape(cfg.classes, -1)
     reach = np.abs(vg).sum(0) > 1e-6
