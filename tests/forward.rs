@@ -240,6 +240,58 @@ fn two_runs_give_identical_label_and_logit_bytes() {
     assert_eq!(v_ssc(&again.run(&frame).unwrap()), v_ssc(&a));
 }
 
+#[test]
+fn keep_logits_reads_back_v_ssc_and_leaves_the_labels_alone() {
+    let (cfg, weights) = load(Similarity::Cosine);
+    let frame = fixture_frame(&cfg);
+    for backend in [gpu(), Backend::Cpu] {
+        let run = |options: EngineOptions| {
+            let mut engine = Engine::new(&backend, &cfg, &weights, options).unwrap();
+            engine.run(&frame).unwrap()
+        };
+        let plain = run(EngineOptions::default());
+        assert!(plain.logits.is_none());
+        let with = run(EngineOptions {
+            keep_logits: true,
+            ..Default::default()
+        });
+        let staged = run(EngineOptions {
+            keep_stages: true,
+            ..Default::default()
+        });
+        assert_eq!(with.labels, plain.labels);
+        assert_eq!(with.anchors, plain.anchors);
+        let logits = with.logits.as_ref().expect("asked for");
+        let [x, y, z] = cfg.output_grid;
+        assert_eq!(logits.shape, vec![cfg.classes, x, y, z]);
+        // The same bytes as the stage tensors' sum, and the labels are its argmax.
+        let v_ssc = sum(&staged.stages["V_voxel"], &staged.stages["V_gauss"]);
+        assert_eq!(logits.to_bytes(), v_ssc.to_bytes());
+        let v = logits.as_f32();
+        let voxels = x * y * z;
+        for (i, &label) in with.labels.iter().enumerate() {
+            let best = (0..cfg.classes).fold(0, |b, n| {
+                if v[n * voxels + i] > v[b * voxels + i] {
+                    n
+                } else {
+                    b
+                }
+            });
+            assert_eq!(label as usize, best, "voxel {i}");
+        }
+        // Without the Gaussians the logits are V_voxel alone.
+        let voxel_only = run(EngineOptions {
+            keep_logits: true,
+            with_gaussians: false,
+            ..Default::default()
+        });
+        assert_eq!(
+            voxel_only.logits.unwrap().to_bytes(),
+            staged.stages["V_voxel"].to_bytes()
+        );
+    }
+}
+
 /// Share of equal labels, printed.
 fn label_share(label: &str, got: &[u8], want: &[u32]) -> f64 {
     assert_eq!(got.len(), want.len());

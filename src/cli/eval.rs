@@ -6,10 +6,9 @@ use anyhow::Context;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 
-use sphere::complete::RunRecord;
-use sphere::data::{Dataset, VoxelGrid};
-use sphere::eval::{evaluate_frames, list_frames, Report};
-use sphere::input::{split_sequences, DatasetRoot, Split};
+use sphere::data::Dataset;
+use sphere::eval::{score, ScoreSequences};
+use sphere::input::Split;
 
 /// Arguments of `sphere eval`.
 #[derive(Args, Debug)]
@@ -44,36 +43,30 @@ pub struct EvalArgs {
 
 /// Runs `sphere eval`.
 pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
-    let gt = DatasetRoot::open(&args.gt, args.dataset)?;
-    let map = gt.dataset.label_map();
-    let names = if args.sequences.is_empty() {
-        split_sequences(gt.dataset, args.split.unwrap_or(Split::Val))
+    let sequences = if args.sequences.is_empty() {
+        ScoreSequences::Split(args.split.unwrap_or(Split::Val))
     } else {
-        args.sequences.clone()
+        ScoreSequences::Names(args.sequences.clone())
     };
-    let pred_root = args.pred.as_ref().unwrap_or(&args.gt);
-    let frames = list_frames(&gt, pred_root, &names)?;
-    let record = RunRecord::read(pred_root)?;
-
     // Hidden automatically when stderr is not a terminal.
-    let bar = ProgressBar::new(frames.len() as u64);
+    let bar = ProgressBar::new(0);
     if let Ok(style) =
         ProgressStyle::with_template("{prefix} [{bar:40}] {pos}/{len} frames, {eta} left")
     {
         bar.set_style(style.progress_chars("=> "));
     }
     bar.set_prefix("evaluating");
-    // Eval only reads file sizes from the grid; both datasets use 256 x 256 x 32.
-    let grid = VoxelGrid::SEMANTIC_KITTI;
-    let cm = evaluate_frames(&frames, map, &grid, |_| bar.inc(1))?;
+    let report = score(
+        &args.gt,
+        args.pred.as_deref(),
+        &sequences,
+        args.dataset,
+        |done, total| {
+            bar.set_length(total as u64);
+            bar.set_position(done as u64);
+        },
+    )?;
     bar.finish_and_clear();
-
-    let mut sequences: Vec<String> = frames.iter().map(|f| f.sequence.clone()).collect();
-    sequences.dedup();
-    let mut report = Report::new(map, &sequences, frames.len(), &cm);
-    if let Some(r) = &record {
-        report = report.with_depth_source(&r.depth_source);
-    }
     print!("{}", report.to_text());
     report
         .write(&args.out)

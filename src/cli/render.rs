@@ -4,38 +4,22 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use clap::{Args, ValueEnum};
+use clap::Args;
 
 use sphere::assets::{write_demo_dataset, DEMO_SEQUENCE};
 use sphere::backend::Backend;
 use sphere::data::image::write_rgb_png;
-use sphere::data::{Dataset, LabelMap};
+use sphere::data::Dataset;
 use sphere::input::{DatasetRoot, DepthChoice, DepthSource, FrameLoader, StereoSetup};
 use sphere::model::{Engine, EngineOptions};
 use sphere::stereo::SgmConfig;
-use sphere::viewer::bev::{birds_eye, height_slice, side_by_side};
 use sphere::viewer::frame::{FrameSource, PredictionSource};
-use sphere::viewer::picture::{camera_for, frame_layers};
-use sphere::viewer::project::overlay_prediction;
-use sphere::viewer::render::{Renderer, Shading};
-use sphere::viewer::scene::{Mode, Overlays, VoxelStyle};
+use sphere::viewer::picture::{draw_picture, PictureOptions};
+pub use sphere::viewer::picture::{style_for, Picture};
+use sphere::viewer::scene::{Mode, Overlays};
 
 use super::common::BackendArgs;
 use sphere::complete::{check_classes, load_weights};
-
-/// Which picture.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, ValueEnum)]
-pub enum Picture {
-    /// The 3D view.
-    #[default]
-    Scene,
-    /// Bird's-eye view (highest voxel per column).
-    Bev,
-    /// One height slice (--slice-z).
-    Slice,
-    /// The prediction projected onto the camera image.
-    Image,
-}
 
 /// Which frame and what to show (shared with `sphere view`).
 #[derive(Args, Debug, Clone)]
@@ -189,98 +173,31 @@ pub struct RenderArgs {
     pub slice_z: usize,
 }
 
-/// The voxel style of a mode with `hide` (class names of `map`) hidden.
-pub fn style_for(
-    mode: Mode,
-    hide: &[String],
-    fov: bool,
-    map: &LabelMap,
-) -> anyhow::Result<VoxelStyle> {
-    let mut style = VoxelStyle {
-        mode,
-        dim_outside_fov: fov,
-        ..Default::default()
-    };
-    for name in hide {
-        let c = (0..map.num_classes() as u8)
-            .find(|&c| map.class_name(c) == Some(name.as_str()))
-            .with_context(|| format!("--hide {name:?}: no such class"))?;
-        style.hidden[c as usize] = true;
-    }
-    Ok(style)
-}
-
 pub fn run(args: &RenderArgs) -> anyhow::Result<()> {
     let backend = args.frame.backend.open()?;
     let (mut src, _tmp) = args.frame.open(&backend)?;
     let seq = src.files.name.clone();
     let map = src.map;
     let f = src.load(args.frame.frame)?;
-    let style = style_for(args.mode, &args.hide, args.fov, map)?;
-    let labels_for = |mode: Mode| match mode {
-        Mode::GroundTruth => f.gt.as_ref(),
-        _ => f.pred.as_ref().or(f.gt.as_ref()),
+    let options = PictureOptions {
+        picture: args.view,
+        style: style_for(args.mode, &args.hide, args.fov, map)?,
+        overlays: Overlays {
+            anchors: args.anchors,
+            gaussians: args.gaussians,
+            sigma: args.sigma,
+            frustum: args.frustum,
+        },
+        width: args.width,
+        height: args.height,
+        yaw: args.yaw,
+        pitch: args.pitch,
+        distance: args.distance,
+        top: args.top,
+        flat: args.flat,
+        slice_z: args.slice_z,
     };
-    let dims = f.grid.dims;
-    let picture = match args.view {
-        Picture::Bev | Picture::Slice => {
-            let draw = |l: &Vec<u8>| match args.view {
-                Picture::Bev => birds_eye(l, dims, map, 2),
-                _ => height_slice(l, dims, map, args.slice_z, 2),
-            };
-            match args.mode {
-                Mode::SideBySide => {
-                    let (p, g) = (f.pred.as_ref(), f.gt.as_ref());
-                    let (p, g) = p
-                        .zip(g)
-                        .context("side by side needs a prediction and ground truth")?;
-                    side_by_side(&[draw(p), draw(g)], 16)
-                }
-                m => draw(labels_for(m).context("no labels to draw")?),
-            }
-        }
-        Picture::Image => {
-            let img = f.image.as_ref().context("the frame has no left image")?;
-            let (calib, tr) = f
-                .calib
-                .as_ref()
-                .context("the frame has no calibration with Tr")?;
-            let labels = labels_for(args.mode).context("no labels to draw")?;
-            overlay_prediction(img, labels, &f.grid, map, calib, tr, 0.6)
-        }
-        Picture::Scene => {
-            let ctx = match &backend {
-                Backend::Gpu(ctx) => ctx.clone(),
-                Backend::Cpu => anyhow::bail!("the 3D view needs a GPU adapter (or llvmpipe)"),
-            };
-            let mut renderer =
-                Renderer::new(&ctx.device, &ctx.queue, wgpu::TextureFormat::Rgba8Unorm);
-            if args.flat {
-                renderer.shading = Shading::Flat;
-            }
-            let overlays = Overlays {
-                anchors: args.anchors,
-                gaussians: args.gaussians,
-                sigma: args.sigma,
-                frustum: args.frustum,
-            };
-            if (args.anchors || args.gaussians) && f.extras.feature.is_none() {
-                anyhow::bail!("--anchors and --gaussians need the model to run (leave out --pred)");
-            }
-            let layers = frame_layers(&f, map, &style, &overlays);
-            let mut cam = camera_for(&f.grid, args.mode, args.top);
-            if let Some(y) = args.yaw {
-                cam.yaw = y;
-            }
-            if let Some(p) = args.pitch {
-                cam.pitch = p;
-            }
-            if let Some(d) = args.distance {
-                cam.distance = d;
-            }
-            renderer.render_image(&cam, &layers, args.width, args.height)
-        }
-    };
+    let picture = draw_picture(&backend, &f, map, &options)?;
     write_rgb_png(&args.out, &picture)?;
     println!(
         "{}x{} picture of sequence {seq} frame {} written to {}, drawn on {}",

@@ -11,4 +11,6 @@ pub mod split;
 pub use confusion::ConfusionMatrix;
 pub use metrics::Scores;
 pub use report::Report;
-pub use split::{evaluate_frames, frame_files, list_frames, EvalError, FrameFiles};
+pub use split::{
+    evaluate_frames, frame_files, list_frames, score, EvalError, FrameFiles, ScoreSequences,
+};

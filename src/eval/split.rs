@@ -131,3 +131,49 @@ pub fn evaluate_frames(
     }
     Ok(cm)
 }
+
+/// Which sequences of a ground-truth root to score.
+#[derive(Clone, Debug)]
+pub enum ScoreSequences {
+    /// Sequences by full or short name.
+    Names(Vec<String>),
+    /// An official split of the root's dataset.
+    Split(crate::input::Split),
+}
+
+/// Scores the predictions under `pred_root` (the ground-truth root when None, as the
+/// official evaluator does) against the ground truth of `sequences`: what `sphere eval`
+/// reports. `dataset` overrides the label map of the root's layout; the depth source
+/// comes from the prediction root's run record when it has one. Calls `on_frame(done,
+/// total)` after each frame.
+pub fn score(
+    gt_root: &Path,
+    pred_root: Option<&Path>,
+    sequences: &ScoreSequences,
+    dataset: Option<crate::data::Dataset>,
+    mut on_frame: impl FnMut(usize, usize),
+) -> Result<super::Report, EvalError> {
+    let gt = DatasetRoot::open(gt_root, dataset)?;
+    let map = gt.dataset.label_map();
+    let names = match sequences {
+        ScoreSequences::Names(n) => n.clone(),
+        ScoreSequences::Split(s) => crate::input::split_sequences(gt.dataset, *s),
+    };
+    let pred_root = pred_root.unwrap_or(gt_root);
+    let frames = list_frames(&gt, pred_root, &names)?;
+    let record = crate::complete::RunRecord::read(pred_root)?;
+    // Eval only reads file sizes from the grid; both datasets use 256 x 256 x 32.
+    let grid = VoxelGrid::SEMANTIC_KITTI;
+    let mut done = 0;
+    let cm = evaluate_frames(&frames, map, &grid, |_| {
+        done += 1;
+        on_frame(done, frames.len());
+    })?;
+    let mut scored: Vec<String> = frames.iter().map(|f| f.sequence.clone()).collect();
+    scored.dedup();
+    let mut report = super::Report::new(map, &scored, frames.len(), &cm);
+    if let Some(r) = &record {
+        report = report.with_depth_source(&r.depth_source);
+    }
+    Ok(report)
+}

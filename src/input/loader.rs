@@ -27,7 +27,8 @@ struct LoadedSequence {
 /// Loads frames, caching each sequence's files, calibration and poses.
 pub struct FrameLoader {
     data: DatasetRoot,
-    config: Config,
+    /// The temporal frame offsets to load (the config's `frames`, current first).
+    offsets: Vec<i64>,
     depth: DepthSource,
     sequences: HashMap<String, Arc<LoadedSequence>>,
     /// The stereo matchers, once a stereo source needs them.
@@ -36,9 +37,15 @@ pub struct FrameLoader {
 
 impl FrameLoader {
     pub fn new(data: &DatasetRoot, config: &Config, depth: DepthSource) -> Self {
+        Self::with_offsets(data, &config.frames, depth)
+    }
+
+    /// A loader of the frames at `offsets` (0 = the current frame; negative = past
+    /// frames), without a model config (the Python package's loader).
+    pub fn with_offsets(data: &DatasetRoot, offsets: &[i64], depth: DepthSource) -> Self {
         Self {
             data: data.clone(),
-            config: config.clone(),
+            offsets: offsets.to_vec(),
             depth,
             sequences: HashMap::new(),
             stereo: None,
@@ -57,7 +64,7 @@ impl FrameLoader {
         let files = self.data.sequence(name)?;
         let calib = files.calib()?;
         let tr = calib.tr()?;
-        let poses = if self.config.frames.len() > 1 {
+        let poses = if self.offsets.len() > 1 {
             Some(files.poses()?)
         } else {
             None
@@ -72,6 +79,13 @@ impl FrameLoader {
         Ok(g)
     }
 
+    /// The calibration and `Tr` of a sequence, and its poses when past frames are
+    /// loaded (read once per sequence).
+    pub fn geometry(&mut self, sequence: &str) -> Result<(Calib, Mat4, Option<Poses>), DataError> {
+        let g = self.sequence(sequence)?;
+        Ok((g.calib.clone(), g.tr, g.poses.clone()))
+    }
+
     /// Reads everything frame `f` needs. A past offset before the sequence's first
     /// frame is skipped (SPEC §4.2); any other past frame must have its image and
     /// pose, and the error names the file that lacks one.
@@ -79,8 +93,8 @@ impl FrameLoader {
         let g = self.sequence(&f.sequence)?;
         let seq = &g.files;
         let p2 = p2(&g.calib);
-        let mut views = Vec::with_capacity(self.config.frames.len());
-        for &off in &self.config.frames {
+        let mut views = Vec::with_capacity(self.offsets.len());
+        for &off in &self.offsets {
             let view = if off == 0 {
                 let path = seq.image(f.frame);
                 Some(View {

@@ -50,6 +50,11 @@ pub struct EngineOptions {
     pub keep_stages: bool,
     /// Add the Gaussians' logits to the voxel head's (off: V_voxel alone, an ablation).
     pub with_gaussians: bool,
+    /// Read back the class logits `V_SSC [N, Xo, Yo, Zo]` with each prediction
+    /// ([`Prediction::logits`]). Two f32 tensors of that size must then fit the
+    /// adapter's storage binding limit (small's 167 MB do not fit llvmpipe's 128 MiB;
+    /// the cpu backend has no limit).
+    pub keep_logits: bool,
     /// Keep the encoded features of the images (by their source file) that later
     /// frames' temporal windows read again: at most (largest past offset + 1) images,
     /// the same bytes as encoding them again (off: encode every view).
@@ -84,6 +89,7 @@ impl Default for EngineOptions {
         Self {
             keep_stages: false,
             with_gaussians: true,
+            keep_logits: false,
             precision: Precision::F32,
             reuse_images: true,
         }
@@ -107,9 +113,35 @@ pub struct Prediction {
     /// Per anchor: the class of its SH semantics at its mean, `argmax_n F_exp[k, n, 0]`
     /// (only the degree-0 term is non-zero there), ties to the lower class.
     pub gaussian_classes: Vec<u8>,
+    /// `V_SSC [N, Xo, Yo, Zo]` (f32) when `keep_logits`: V_voxel + V_gauss, or V_voxel
+    /// alone without the Gaussians; the labels are its argmax over N.
+    pub logits: Option<HostTensor>,
     /// Every stage tensor by SPEC name when `keep_stages` (F_img per offset as
     /// `F_img.{offset}`).
     pub stages: BTreeMap<String, HostTensor>,
+}
+
+/// `V_SSC = V_voxel + V_gauss` (V_voxel alone without the Gaussians) from the head's
+/// logit outputs, the same f32 sum the head's argmax takes.
+fn v_ssc(outputs: &[(String, HostTensor)], with_gaussians: bool) -> HostTensor {
+    let get = |name: &str| {
+        outputs
+            .iter()
+            .find(|(n, _)| n == name)
+            .map(|(_, t)| t)
+            .unwrap_or_else(|| panic!("the scene graph has no output {name}"))
+    };
+    let voxel = get("V_voxel");
+    if !with_gaussians {
+        return voxel.clone();
+    }
+    let sum = voxel
+        .as_f32()
+        .iter()
+        .zip(get("V_gauss").as_f32())
+        .map(|(a, b)| a + b)
+        .collect();
+    HostTensor::f32(&voxel.shape, sum)
 }
 
 /// `argmax_n F_exp[k, n * (L+1)^2]` per row k of `F_exp [K, N (L+1)^2]`.
@@ -289,7 +321,7 @@ pub fn model_graphs(
         f_anc,
         gaussians,
         options.with_gaussians,
-        options.keep_stages,
+        options.keep_stages || options.keep_logits,
     )?;
     let stages = std::mem::take(&mut b.stages);
     let mut outputs = Vec::new();
@@ -311,6 +343,14 @@ pub fn model_graphs(
     ] {
         g.output(v);
         outputs.push(name.to_string());
+    }
+    if options.keep_logits && !options.keep_stages {
+        for (name, v) in &stages {
+            if name == "V_voxel" || name == "V_gauss" {
+                g.output(*v);
+                outputs.push(name.clone());
+            }
+        }
     }
     if options.keep_stages {
         for (name, v) in stages {
@@ -470,6 +510,10 @@ impl Engine {
             stages.insert("O".into(), occ.clone());
         }
         let named = SceneOutputs::take(&self.outputs, outs, self.options.keep_stages);
+        let logits = self
+            .options
+            .keep_logits
+            .then(|| v_ssc(&named.all, self.options.with_gaussians));
         let m_sim = named.m_sim.as_f32();
         let mut pred = Prediction {
             labels: to_u8(&named.labels),
@@ -488,6 +532,7 @@ impl Engine {
                 .map(|c| c.try_into().expect("11 values"))
                 .collect(),
             gaussian_classes: gaussian_classes(&named.f_exp, self.config.classes),
+            logits,
             stages,
         };
         if self.options.keep_stages {
