@@ -81,6 +81,13 @@ pub const DEMO_FILES: &[(&str, &[u8])] = &[
     ),
 ];
 
+/// The bytes of one demo file by its path relative to the dataset root
+/// (`sequences/00/image_2/000000.png`), for callers without a filesystem (the
+/// browser page).
+pub fn demo_file(rel: &str) -> Option<&'static [u8]> {
+    DEMO_FILES.iter().find(|(p, _)| *p == rel).map(|(_, b)| *b)
+}
+
 /// The demo sequence's name.
 pub const DEMO_SEQUENCE: &str = "00";
 

@@ -12,8 +12,12 @@ pub type Point = [f32; 4];
 
 /// Reads a velodyne `.bin` scan.
 pub fn read_points(path: &Path) -> Result<Vec<Point>, DataError> {
-    let bytes = read_file(path)?;
-    check_records(path, "points (x, y, z, r float32)", &bytes, 16)?;
+    parse_points(&read_file(path)?, path)
+}
+
+/// Parses the bytes of a velodyne `.bin` scan (`path` names it in errors).
+pub fn parse_points(bytes: &[u8], path: &Path) -> Result<Vec<Point>, DataError> {
+    check_records(path, "points (x, y, z, r float32)", bytes, 16)?;
     Ok(bytes
         .chunks_exact(16)
         .map(|p| std::array::from_fn(|i| f32_le(&p[4 * i..4 * i + 4])))

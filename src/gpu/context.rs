@@ -99,6 +99,27 @@ fn wanted_adapter(options: &GpuOptions) -> Option<String> {
         .filter(|s| !s.trim().is_empty())
 }
 
+/// Polls a future that is ready at once: on native targets every await inside the
+/// engine's futures completes synchronously (readback waits in `device.poll`); in
+/// the browser, where nothing may block, the scoped work has no awaits that wait.
+pub fn pollster_or_ready<T>(f: impl std::future::Future<Output = T>) -> T {
+    #[cfg(not(target_arch = "wasm32"))]
+    {
+        pollster::block_on(f)
+    }
+    #[cfg(target_arch = "wasm32")]
+    {
+        let mut f = std::pin::pin!(f);
+        let waker = std::task::Waker::noop();
+        match f.as_mut().poll(&mut std::task::Context::from_waker(waker)) {
+            std::task::Poll::Ready(v) => v,
+            std::task::Poll::Pending => {
+                panic!("a blocking call in the browser: use the engine's _async methods")
+            }
+        }
+    }
+}
+
 /// Lists the adapters this machine offers, best first.
 pub fn list_adapters() -> Vec<wgpu::AdapterInfo> {
     let (_, adapters) = enumerate();
@@ -119,6 +140,40 @@ fn enumerate() -> (wgpu::Instance, Vec<wgpu::Adapter>) {
         )
     });
     (instance, adapters)
+}
+
+/// The optional features the kernels use: timestamps, f16, and subgroups where they
+/// have 8 lanes or more (the subgroup kernels broadcast from lanes 0..7).
+fn wanted_features(info: &wgpu::AdapterInfo, options: &GpuOptions) -> wgpu::Features {
+    let mut wanted = wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::SHADER_F16;
+    let no_subgroups =
+        options.no_subgroups || std::env::var("SPHERE_NO_SUBGROUPS").is_ok_and(|v| v == "1");
+    if !no_subgroups && info.subgroup_min_size >= 8 {
+        wanted |= wgpu::Features::SUBGROUP;
+    }
+    wanted
+}
+
+/// The device the engine asks of `adapter`: the adapter's own limits (large storage
+/// bindings) and the optional features it offers of [`wanted_features`].
+pub fn device_descriptor(
+    adapter: &wgpu::Adapter,
+    options: &GpuOptions,
+) -> wgpu::DeviceDescriptor<'static> {
+    let info = adapter.get_info();
+    let features = adapter.features() & wanted_features(&info, options);
+    let mut limits = adapter.limits();
+    if let Some(cap) = options.max_storage_binding {
+        limits.max_storage_buffer_binding_size = limits.max_storage_buffer_binding_size.min(cap);
+    }
+    wgpu::DeviceDescriptor {
+        label: Some("sphere"),
+        required_features: features,
+        required_limits: limits,
+        experimental_features: wgpu::ExperimentalFeatures::disabled(),
+        memory_hints: wgpu::MemoryHints::Performance,
+        trace: wgpu::Trace::Off,
+    }
 }
 
 impl GpuContext {
@@ -153,34 +208,27 @@ impl GpuContext {
 
     fn open(adapter: wgpu::Adapter, options: &GpuOptions) -> Result<Self, GpuError> {
         let info = adapter.get_info();
-        let offered = adapter.features();
-        let mut wanted = wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::SHADER_F16;
-        // The subgroup kernels broadcast from lanes 0..7: they need subgroups of 8+.
-        let no_subgroups =
-            options.no_subgroups || std::env::var("SPHERE_NO_SUBGROUPS").is_ok_and(|v| v == "1");
-        if !no_subgroups && info.subgroup_min_size >= 8 {
-            wanted |= wgpu::Features::SUBGROUP;
-        }
-        let features = offered & wanted;
-        let mut limits = adapter.limits();
-        if let Some(cap) = options.max_storage_binding {
-            limits.max_storage_buffer_binding_size =
-                limits.max_storage_buffer_binding_size.min(cap);
-        }
-        let desc = wgpu::DeviceDescriptor {
-            label: Some("sphere"),
-            required_features: features,
-            required_limits: limits.clone(),
-            experimental_features: wgpu::ExperimentalFeatures::disabled(),
-            memory_hints: wgpu::MemoryHints::Performance,
-            trace: wgpu::Trace::Off,
-        };
+        let desc = device_descriptor(&adapter, options);
         let (device, queue) = pollster::block_on(adapter.request_device(&desc)).map_err(|e| {
             GpuError::RequestDevice {
                 adapter: info.name.clone(),
                 message: e.to_string(),
             }
         })?;
+        Ok(Self::from_device(info, device, queue, options))
+    }
+
+    /// A context on a device someone else opened (the browser page's, which eframe
+    /// requests with [`device_descriptor`]): the features it has, less the subgroup
+    /// kernels where subgroups are under 8 lanes or `options` turns them off.
+    pub fn from_device(
+        info: wgpu::AdapterInfo,
+        device: wgpu::Device,
+        queue: wgpu::Queue,
+        options: &GpuOptions,
+    ) -> Self {
+        let features = device.features() & wanted_features(&info, options);
+        let limits = device.limits();
         let lost = Arc::new(Mutex::new(None));
         {
             let lost = lost.clone();
@@ -199,7 +247,7 @@ impl GpuContext {
                 }
             }));
         }
-        Ok(Self {
+        Self {
             lost,
             uncaptured,
             device,
@@ -213,7 +261,7 @@ impl GpuContext {
                     .and_then(|v| v.trim().parse().ok())
             }),
             pipelines: Default::default(),
-        })
+        }
     }
 
     /// Err when the device was lost.
@@ -227,17 +275,40 @@ impl GpuContext {
     /// Runs `f` inside validation and out-of-memory error scopes; a captured error (or
     /// a lost device) becomes an Err.
     pub fn scoped<T>(&self, f: impl FnOnce() -> Result<T, GpuError>) -> Result<T, GpuError> {
+        pollster_or_ready(self.scoped_async(async { f() }))
+    }
+
+    /// [`GpuContext::scoped`] around a future (a run that awaits its readback). In the
+    /// browser the scopes would interleave with the page's own rendering between
+    /// awaits, so there the error wgpu reports outside any scope is checked instead.
+    pub async fn scoped_async<T>(
+        &self,
+        f: impl std::future::Future<Output = Result<T, GpuError>>,
+    ) -> Result<T, GpuError> {
         self.check_alive()?;
-        let oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
-        let validation = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
-        let result = f();
-        let v = pollster::block_on(validation.pop());
-        let o = pollster::block_on(oom.pop());
-        self.check_alive()?;
-        if let Some(e) = o.or(v) {
-            return Err(GpuError::Device(e.to_string()));
+        #[cfg(not(target_arch = "wasm32"))]
+        {
+            let oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+            let validation = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+            let result = f.await;
+            let v = validation.pop().await;
+            let o = oom.pop().await;
+            self.check_alive()?;
+            if let Some(e) = o.or(v) {
+                return Err(GpuError::Device(e.to_string()));
+            }
+            result
         }
-        result
+        #[cfg(target_arch = "wasm32")]
+        {
+            let result = f.await;
+            // The first error the device reported says more than its loss does.
+            if let Some(e) = self.uncaptured.lock().ok().and_then(|mut u| u.take()) {
+                return Err(GpuError::Device(e));
+            }
+            self.check_alive()?;
+            result
+        }
     }
 
     /// Largest byte size one storage binding may have on this device.

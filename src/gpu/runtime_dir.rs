@@ -17,6 +17,12 @@ pub fn ensure_runtime_dir() {
     }
 }
 
+#[cfg(not(unix))]
+fn private_dir() -> Option<PathBuf> {
+    None
+}
+
+#[cfg(unix)]
 fn private_dir() -> Option<PathBuf> {
     use std::os::unix::fs::{DirBuilderExt, MetadataExt, PermissionsExt};
     let uid = std::fs::metadata("/proc/self").map(|m| m.uid()).ok()?;

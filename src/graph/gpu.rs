@@ -6,7 +6,7 @@
 //! launch resolution (`dispatch`, pure), buffers and bind groups (`bind`) and GPU
 //! timing (`profile::GpuTimer`).
 
-use std::sync::{mpsc, Arc};
+use std::sync::{Arc, Mutex};
 
 use super::bind::{Binder, Buffers};
 use super::dispatch::{self, DeviceLimits};
@@ -195,23 +195,34 @@ impl GpuExecutor {
         self.profile.as_ref()
     }
 
-    /// Runs the graph once; returns its outputs in `graph.outputs` order.
+    /// Runs the graph once; returns its outputs in `graph.outputs` order. Blocks
+    /// until the outputs are read back (native targets; the browser awaits
+    /// [`GpuExecutor::run_async`]).
     pub fn run(
+        &mut self,
+        inputs: &[(ValueId, &HostTensor)],
+    ) -> Result<Vec<HostTensor>, GraphError> {
+        crate::gpu::context::pollster_or_ready(self.run_async(inputs))
+    }
+
+    /// [`GpuExecutor::run`] as a future that awaits the readback.
+    pub async fn run_async(
         &mut self,
         inputs: &[(ValueId, &HostTensor)],
     ) -> Result<Vec<HostTensor>, GraphError> {
         let inputs = self.graph.check_inputs(inputs)?;
         let ctx = self.ctx.clone();
         let mut out = None;
-        ctx.scoped(|| {
-            out = Some(self.run_scoped(&inputs));
+        ctx.scoped_async(async {
+            out = Some(self.run_scoped(&inputs).await);
             Ok(())
         })
+        .await
         .map_err(GraphError::Gpu)?;
         out.expect("run ran")
     }
 
-    fn run_scoped(
+    async fn run_scoped(
         &mut self,
         inputs: &[(ValueId, &HostTensor)],
     ) -> Result<Vec<HostTensor>, GraphError> {
@@ -267,7 +278,7 @@ impl GpuExecutor {
         if let Some(timer) = &self.timer {
             to_map.extend(timer.readback());
         }
-        let mapped = map_all(&self.ctx.device, &to_map)?;
+        let mapped = map_all(&self.ctx.device, &to_map).await?;
 
         let mut outputs = Vec::new();
         let mut next = 0;
@@ -307,6 +318,56 @@ impl GpuExecutor {
     }
 }
 
+/// A future that is ready when `pending` map callbacks have come in (with the first
+/// error, if any).
+#[derive(Clone)]
+struct MapWait(Arc<Mutex<MapState>>);
+
+struct MapState {
+    pending: usize,
+    error: Option<String>,
+    waker: Option<std::task::Waker>,
+}
+
+impl MapWait {
+    fn new(pending: usize) -> Self {
+        Self(Arc::new(Mutex::new(MapState {
+            pending,
+            error: None,
+            waker: None,
+        })))
+    }
+
+    fn done(&self, result: Result<(), String>) {
+        let mut s = self.0.lock().expect("map state");
+        s.pending = s.pending.saturating_sub(1);
+        if let Err(e) = result {
+            s.error.get_or_insert(e);
+        }
+        if s.pending == 0 {
+            if let Some(w) = s.waker.take() {
+                w.wake();
+            }
+        }
+    }
+}
+
+impl std::future::Future for MapWait {
+    type Output = Result<(), String>;
+
+    fn poll(
+        self: std::pin::Pin<&mut Self>,
+        cx: &mut std::task::Context<'_>,
+    ) -> std::task::Poll<Self::Output> {
+        let mut s = self.0.lock().expect("map state");
+        if s.pending == 0 {
+            return std::task::Poll::Ready(s.error.take().map_or(Ok(()), Err));
+        }
+        s.waker = Some(cx.waker().clone());
+        std::task::Poll::Pending
+    }
+}
+
 fn record(pass: &mut wgpu::ComputePass<'_>, step: &Step) {
     for d in &step.dispatches {
         pass.set_pipeline(&d.pipeline);
@@ -315,22 +376,27 @@ fn record(pass: &mut wgpu::ComputePass<'_>, step: &Step) {
     }
 }
 
-/// Maps buffers for reading, waits, and copies their contents out.
-fn map_all(device: &wgpu::Device, buffers: &[&wgpu::Buffer]) -> Result<Vec<Vec<u8>>, GpuError> {
-    let (tx, rx) = mpsc::channel();
-    for (i, b) in buffers.iter().enumerate() {
-        let tx = tx.clone();
+/// Maps buffers for reading, waits, and copies their contents out. Natively the wait
+/// is `device.poll`; in the browser the map callbacks come from the page's event loop
+/// and wake the future.
+async fn map_all(
+    device: &wgpu::Device,
+    buffers: &[&wgpu::Buffer],
+) -> Result<Vec<Vec<u8>>, GpuError> {
+    let maps = MapWait::new(buffers.len());
+    for b in buffers.iter() {
+        let maps = maps.clone();
         b.slice(..).map_async(wgpu::MapMode::Read, move |r| {
-            let _ = tx.send((i, r));
+            maps.done(r.map_err(|e| e.to_string()));
         });
     }
+    #[cfg(not(target_arch = "wasm32"))]
     device
         .poll(wgpu::PollType::wait_indefinitely())
         .map_err(|e| GpuError::Readback(e.to_string()))?;
-    for _ in buffers {
-        let (_, r) = rx.recv().map_err(|e| GpuError::Readback(e.to_string()))?;
-        r.map_err(|e| GpuError::Readback(e.to_string()))?;
-    }
+    #[cfg(target_arch = "wasm32")]
+    let _ = device;
+    maps.await.map_err(GpuError::Readback)?;
     let mut out = Vec::with_capacity(buffers.len());
     for b in buffers {
         {

@@ -266,6 +266,18 @@ impl Executor {
         }
     }
 
+    /// [`Executor::run`] as a future: the GPU executor awaits its readback (what the
+    /// browser must do); the cpu backend runs at once.
+    pub async fn run_async(
+        &mut self,
+        inputs: &[(ValueId, &HostTensor)],
+    ) -> Result<Vec<HostTensor>, GraphError> {
+        match self {
+            Executor::Gpu(e) => e.run_async(inputs).await,
+            Executor::Cpu(e) => e.run(inputs),
+        }
+    }
+
     /// Device memory: (planned activation bytes, naive activation bytes, constant
     /// bytes); None on the cpu backend.
     pub fn memory(&self) -> Option<(u64, u64, u64)> {

@@ -411,6 +411,13 @@ impl Engine {
         &mut self,
         img: &crate::data::image::RgbImage,
     ) -> Result<HostTensor, EngineError> {
+        crate::gpu::context::pollster_or_ready(self.encode_stored_async(img))
+    }
+
+    async fn encode_stored_async(
+        &mut self,
+        img: &crate::data::image::RgbImage,
+    ) -> Result<HostTensor, EngineError> {
         let (h, w) = (self.config.image_height, self.config.image_width);
         if (img.height as usize) < h || (img.width as usize) < w {
             return Err(EngineError::Input(format!(
@@ -424,11 +431,21 @@ impl Engine {
             crop.extend_from_slice(&img.data[start..start + w * 3]);
         }
         let pixels = pack_rgb(w, h, &crop);
-        Ok(self.image.run(&[(self.image_input, &pixels)])?.remove(0))
+        Ok(self
+            .image
+            .run_async(&[(self.image_input, &pixels)])
+            .await?
+            .remove(0))
     }
 
-    /// Completes one frame.
+    /// Completes one frame (blocking until the results are read back; in the browser
+    /// await [`Engine::run_async`]).
     pub fn run(&mut self, frame: &FrameInput) -> Result<Prediction, EngineError> {
+        crate::gpu::context::pollster_or_ready(self.run_async(frame))
+    }
+
+    /// [`Engine::run`] as a future that awaits each readback.
+    pub async fn run_async(&mut self, frame: &FrameInput) -> Result<Prediction, EngineError> {
         let cfg = self.config.clone();
         if frame.views.len() != cfg.frames.len() {
             return Err(EngineError::Input(format!(
@@ -453,7 +470,7 @@ impl Engine {
             let f = match cached {
                 Some(f) => f,
                 None => {
-                    let f = self.encode_stored(&view.image)?;
+                    let f = self.encode_stored_async(&view.image).await?;
                     self.images_encoded += 1;
                     if let Some(p) = self.image.profile() {
                         match &mut image_profile {
@@ -495,7 +512,7 @@ impl Engine {
         if let Some(o) = self.occupancy {
             inputs.push((o, &occ));
         }
-        let outs = self.scene.run(&inputs)?;
+        let outs = self.scene.run_async(&inputs).await?;
         // Every view may have been reused (the same frame run again): then the
         // profile holds the scene graph's nodes alone.
         self.last_profile = self.scene.profile().map(|scene| {

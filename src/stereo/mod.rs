@@ -167,8 +167,18 @@ impl StereoMatcher {
         })
     }
 
-    /// The left image's disparity.
+    /// The left image's disparity (blocking; in the browser await
+    /// [`StereoMatcher::run_async`]).
     pub fn run(&mut self, left: &RgbImage, right: &RgbImage) -> Result<Disparity, StereoError> {
+        crate::gpu::context::pollster_or_ready(self.run_async(left, right))
+    }
+
+    /// [`StereoMatcher::run`] as a future that awaits the readback.
+    pub async fn run_async(
+        &mut self,
+        left: &RgbImage,
+        right: &RgbImage,
+    ) -> Result<Disparity, StereoError> {
         for (name, img) in [("left", left), ("right", right)] {
             if (img.width, img.height) != (self.width, self.height) {
                 return Err(StereoError::Input(format!(
@@ -180,7 +190,10 @@ impl StereoMatcher {
         let (w, h) = (self.width as usize, self.height as usize);
         let l = pack_rgb(w, h, &left.data);
         let r = pack_rgb(w, h, &right.data);
-        let out = self.exec.run(&[(self.left, &l), (self.right, &r)])?;
+        let out = self
+            .exec
+            .run_async(&[(self.left, &l), (self.right, &r)])
+            .await?;
         Ok(Disparity {
             width: self.width,
             height: self.height,
@@ -218,6 +231,15 @@ impl StereoMatchers {
 
     /// The left image's disparity, with the matcher for its size.
     pub fn run(&mut self, left: &RgbImage, right: &RgbImage) -> Result<Disparity, StereoError> {
+        crate::gpu::context::pollster_or_ready(self.run_async(left, right))
+    }
+
+    /// [`StereoMatchers::run`] as a future that awaits the readback.
+    pub async fn run_async(
+        &mut self,
+        left: &RgbImage,
+        right: &RgbImage,
+    ) -> Result<Disparity, StereoError> {
         let m = match self.by_size.entry((left.width, left.height)) {
             Entry::Occupied(e) => e.into_mut(),
             Entry::Vacant(e) => e.insert(StereoMatcher::new(
@@ -227,7 +249,7 @@ impl StereoMatchers {
                 &self.config,
             )?),
         };
-        m.run(left, right)
+        m.run_async(left, right).await
     }
 }
 
