@@ -32,12 +32,14 @@ fn write_then_rename<F>(tmp: &Path, path: &Path, fill: F) -> std::io::Result<()>
 where
     F: FnOnce(&mut dyn Write) -> std::io::Result<()>,
 {
-    let file = File::create(tmp)?;
-    let mut writer = BufWriter::new(file);
-    fill(&mut writer)?;
-    let file = writer.into_inner().map_err(|e| e.into_error())?;
-    file.sync_all()?;
-    drop(file);
+    {
+        // Closed before the rename.
+        let file = File::create(tmp)?;
+        let mut writer = BufWriter::new(file);
+        fill(&mut writer)?;
+        let file = writer.into_inner().map_err(|e| e.into_error())?;
+        file.sync_all()?;
+    }
     std::fs::rename(tmp, path)
 }
 

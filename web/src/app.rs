@@ -49,7 +49,8 @@ pub fn gpu_options() -> sphere::GpuOptions {
 }
 
 pub struct App {
-    session: Rc<RefCell<Session>>,
+    /// Taken out by the running frame's future (one frame at a time) and put back.
+    session: Rc<RefCell<Option<Session>>>,
     shared: Rc<RefCell<Shared>>,
     renderer: Renderer,
     device: wgpu::Device,
@@ -91,7 +92,7 @@ impl App {
             ..Default::default()
         }));
         let app = App {
-            session: Rc::new(RefCell::new(session)),
+            session: Rc::new(RefCell::new(Some(session))),
             shared,
             renderer,
             device: rs.device.clone(),
@@ -152,7 +153,11 @@ impl App {
             shared.borrow_mut().status = format!("running {}…", files.name);
             ctx.request_repaint();
             let t0 = platform::now_seconds();
-            let result = session.borrow_mut().complete(&files).await;
+            let Some(mut running) = session.borrow_mut().take() else {
+                return;
+            };
+            let result = running.complete(&files).await;
+            *session.borrow_mut() = Some(running);
             let seconds = platform::now_seconds() - t0;
             let mut s = shared.borrow_mut();
             s.busy = false;
