@@ -22,6 +22,13 @@ const bin = process.env.SPHERE_BIN || path.join(repo, "target", "debug", "sphere
 const chromiumPath = process.env.CHROMIUM || "/usr/bin/chromium";
 const timeoutMs = Number(process.env.PAGE_TIMEOUT_S || 1500) * 1000;
 
+// The page is an egui canvas: its buttons are found by their place in the top bar of
+// the screenshot layout (1280 x 800, default egui style), so click where the label is.
+async function clickButton(page, label) {
+  const at = { "Download labels": [620, 12] }[label];
+  await page.mouse.click(at[0], at[1]);
+}
+
 function fail(msg) {
   console.error(`FAIL: ${msg}`);
   process.exit(1);
@@ -143,9 +150,72 @@ try {
   if (Object.values(shares).filter((v) => v > 0.001).length < 3) throw new Error("fewer than 3 class colours in the viewer");
   if (process.env.SCREENSHOT) fs.copyFileSync(shotPath, path.resolve(repo, process.env.SCREENSHOT));
 
+  // The download button saves the same labels file.
+  const [download] = await Promise.all([
+    page.waitForEvent("download", { timeout: 30000 }),
+    clickButton(page, "Download labels"),
+  ]);
+  const saved = fs.readFileSync(await download.path());
+  if (!saved.equals(labels)) throw new Error("the downloaded labels differ from the page's result");
+  console.log(`download: ${download.suggestedFilename()}, ${saved.length} bytes, equal to the result`);
+
+  // A frame dropped onto the page (demo frame 0's image_2, image_3 and calib.txt as
+  // files): stereo again, the same labels as the demo frame.
+  const seqDir = path.join(nativeOut, "input", "sequences", "00");
+  const files = [
+    ["image_2_000000.png", path.join(seqDir, "image_2", "000000.png"), "image/png"],
+    ["image_3_000000.png", path.join(seqDir, "image_3", "000000.png"), "image/png"],
+    ["calib.txt", path.join(seqDir, "calib.txt"), "text/plain"],
+  ].map(([name, p, type]) => ({ name, type, b64: fs.readFileSync(p).toString("base64") }));
+  await page.evaluate((files) => {
+    window.sphereResult = null;
+    const dt = new DataTransfer();
+    for (const f of files) {
+      const bytes = Uint8Array.from(atob(f.b64), (c) => c.charCodeAt(0));
+      dt.items.add(new File([bytes], f.name, { type: f.type }));
+    }
+    const canvas = document.getElementById("sphere_canvas");
+    for (const type of ["dragenter", "dragover", "drop"]) {
+      canvas.dispatchEvent(new DragEvent(type, { dataTransfer: dt, bubbles: true, cancelable: true }));
+    }
+  }, files);
+  await page.waitForFunction(() => (window.sphereResult && window.sphereResult.name === "dropped frame") || window.sphereError,
+                             null, { timeout: timeoutMs, polling: 1000 });
+  const dropped = await page.evaluate(() => {
+    const res = window.sphereResult;
+    if (!res) return { error: window.sphereError };
+    let s = "";
+    for (let i = 0; i < res.labels.length; i += 0x8000) s += String.fromCharCode.apply(null, res.labels.subarray(i, i + 0x8000));
+    return { labels: s.length, same: btoa(s), depth: res.depth };
+  });
+  if (dropped.error) throw new Error(`the dropped frame failed: ${dropped.error}`);
+  if (!Buffer.from(dropped.same, "base64").equals(labels) || dropped.depth !== "stereo") {
+    throw new Error("the dropped frame's labels differ from demo frame 0's");
+  }
+  console.log("dropped frame (image_2, image_3, calib.txt): the same labels as demo frame 0, stereo depth");
+
   console.log(`time per frame: browser (SwiftShader WebGPU) ${r.seconds.toFixed(2)} s, ` +
               `native (sphere demo, ${nativePerFrame.toFixed(2)} s/frame over 3 frames; ${nativeWall.toFixed(1)} s with start-up)`);
   console.log("browser stages (device s):", JSON.stringify(r.stages));
+  await page.close();
+
+  // Without WebGPU the page says so instead of showing an empty canvas.
+  const plain = await chromium.launch({ executablePath: chromiumPath, headless: true,
+    args: ["--headless=new", "--no-sandbox", "--disable-features=WebGPU", "--disable-background-networking",
+           "--disable-component-update", "--disable-sync", "--no-first-run"] });
+  try {
+    const p2 = await plain.newPage();
+    await p2.goto(`http://127.0.0.1:${port}/`);
+    await p2.waitForFunction(() => window.sphereError, null, { timeout: 60000 });
+    const shown = await p2.evaluate(() => {
+      const box = document.getElementById("sphere_error");
+      return { text: box.textContent, visible: getComputedStyle(box).display !== "none" };
+    });
+    if (!shown.visible || !/no WebGPU/.test(shown.text)) throw new Error(`no WebGPU message on the page: ${JSON.stringify(shown)}`);
+    console.log(`without WebGPU the page shows: "${shown.text}"`);
+  } finally {
+    await plain.close();
+  }
 } catch (e) {
   failure = e;
 } finally {
