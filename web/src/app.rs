@@ -38,9 +38,9 @@ pub struct PageOptions {
     pub no_stereo: bool,
 }
 
-/// The device the page asks for: storage bindings capped at 128 MiB. SwiftShader
-/// offers 1 GiB, but the page's device is lost when the stereo matcher's volumes are
-/// allocated whole at that size; split at 128 MiB they run (as on llvmpipe).
+/// The device the page asks for: storage bindings capped at 128 MiB, llvmpipe's limit,
+/// so that large tensors split into the same row parts (the same launches) as the
+/// native engine's on llvmpipe. SwiftShader offers 1 GiB; uncapped was not measured.
 pub fn gpu_options() -> sphere::GpuOptions {
     sphere::GpuOptions {
         max_storage_binding: Some(128 << 20),
