@@ -13,6 +13,11 @@ pub fn arg_error(name: &str, message: impl Display) -> PyErr {
     PyValueError::new_err(format!("{name}: {message}"))
 }
 
+/// A `dataset=` argument: `semantickitti` or `kitti360`.
+pub fn dataset_arg(dataset: &str) -> PyResult<sphere::data::Dataset> {
+    dataset.parse().map_err(|e: String| arg_error("dataset", e))
+}
+
 fn dtype_name(d: &Bound<'_, PyArrayDescr>) -> String {
     d.str()
         .map(|s| s.to_string())

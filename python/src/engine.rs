@@ -16,13 +16,13 @@ use sphere::data::calib::{Calib, Mat4};
 use sphere::data::grid::to_submission_grid;
 use sphere::data::image::RgbImage;
 use sphere::data::voxels::write_prediction;
-use sphere::data::{Dataset, VoxelGrid};
+use sphere::data::VoxelGrid;
 use sphere::model::stages::{stage_index, STAGES};
 use sphere::model::{Config, EngineOptions, Precision};
 use sphere::stereo::{SgmConfig, StereoMatchers};
 use sphere::viewer::frame::ModelExtras;
 
-use crate::arrays::arg_error;
+use crate::arrays::{arg_error, dataset_arg};
 use crate::inputs::{calib_arg, depth_arg, frame_from_arrays, image_arg, points_arg, Frame};
 use crate::{choice, data_error, open_backend, sphere_error};
 
@@ -372,9 +372,7 @@ impl Prediction {
     /// uint16 raw ids (through the dataset's `learning_map_inv`), atomically.
     #[pyo3(signature = (path, dataset="semantickitti"))]
     fn save(&self, path: PathBuf, dataset: &str) -> PyResult<()> {
-        let dataset: Dataset = dataset
-            .parse()
-            .map_err(|e: String| arg_error("dataset", e))?;
+        let dataset = dataset_arg(dataset)?;
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir)
                 .map_err(|e| data_error(sphere::data::DataError::io(dir, e)))?;

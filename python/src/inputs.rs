@@ -19,7 +19,7 @@ use sphere::input::{
 use sphere::model::frame::{p2, projection, FrameInput, View};
 use sphere::stereo::{disparity_to_depth, SgmConfig, StereoGeometry, StereoMatchers};
 
-use crate::arrays::{arg_error, check_shape, matrix34, with_array};
+use crate::arrays::{arg_error, check_shape, dataset_arg, matrix34, with_array};
 use crate::{data_error, open_backend, sphere_error};
 
 const CALIB_KEYS: [&str; 5] = ["P0", "P1", "P2", "P3", "Tr"];
@@ -166,14 +166,8 @@ pub fn depth_arg(obj: &Bound<'_, PyAny>) -> PyResult<DepthImage> {
     }
 }
 
-/// LiDAR-frame points of the stereo depth of `left` and `right` (SPEC §4.3).
-pub fn stereo_points(
-    matchers: &mut StereoMatchers,
-    calib: &Calib,
-    tr: &Mat4,
-    left: &RgbImage,
-    right: &RgbImage,
-) -> PyResult<Vec<[f32; 4]>> {
+/// A stereo pair's images must have one size (`right` names the argument).
+pub fn check_pair(left: &RgbImage, right: &RgbImage) -> PyResult<()> {
     if (left.width, left.height) != (right.width, right.height) {
         return Err(arg_error(
             "right",
@@ -183,6 +177,18 @@ pub fn stereo_points(
             ),
         ));
     }
+    Ok(())
+}
+
+/// LiDAR-frame points of the stereo depth of `left` and `right` (SPEC §4.3).
+pub fn stereo_points(
+    matchers: &mut StereoMatchers,
+    calib: &Calib,
+    tr: &Mat4,
+    left: &RgbImage,
+    right: &RgbImage,
+) -> PyResult<Vec<[f32; 4]>> {
+    check_pair(left, right)?;
     let geom = StereoGeometry::from_calib(calib).map_err(|e| arg_error("calib", e))?;
     let disp = matchers.run(left, right).map_err(sphere_error)?;
     Ok(depth_to_points(
@@ -449,9 +455,7 @@ impl FrameLoader {
         backend: &str,
         adapter: Option<String>,
     ) -> PyResult<Self> {
-        let dataset = dataset
-            .map(|d| d.parse().map_err(|e: String| arg_error("dataset", e)))
-            .transpose()?;
+        let dataset = dataset.map(dataset_arg).transpose()?;
         let data = DatasetRoot::open(&root, dataset).map_err(data_error)?;
         let names = sequences.unwrap_or_else(|| data.available());
         let sequences = open_sequences(&data, &names).map_err(data_error)?;

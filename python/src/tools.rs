@@ -8,7 +8,7 @@ use pyo3::prelude::*;
 
 use sphere::data::image::RgbImage;
 use sphere::data::voxels::read_completion_target;
-use sphere::data::{Dataset, VoxelGrid};
+use sphere::data::VoxelGrid;
 use sphere::eval::{score, ScoreSequences};
 use sphere::input::Split;
 use sphere::stereo::{disparity_to_depth, SgmConfig, StereoGeometry, StereoMatcher};
@@ -16,16 +16,10 @@ use sphere::viewer::frame::{ModelExtras, ViewerFrame};
 use sphere::viewer::picture::{draw_picture, style_for, Picture, PictureOptions};
 use sphere::viewer::scene::{Mode, Overlays};
 
-use crate::arrays::{arg_error, check_shape, with_array};
+use crate::arrays::{arg_error, check_shape, dataset_arg, with_array};
 use crate::engine::Prediction;
-use crate::inputs::{calib_arg, image_arg, read_calib};
+use crate::inputs::{calib_arg, check_pair, image_arg, read_calib};
 use crate::{choice, data_error, open_backend, sphere_error};
-
-fn dataset_arg(dataset: Option<&str>) -> PyResult<Option<Dataset>> {
-    dataset
-        .map(|d| d.parse().map_err(|e: String| arg_error("dataset", e)))
-        .transpose()
-}
 
 /// The official completion metrics of the predictions under `pred_root` against the
 /// ground truth under `gt_root`: the dict `sphere eval` writes as scores.json.
@@ -46,7 +40,7 @@ pub fn evaluate<'py>(
         (Some(s), None) => ScoreSequences::Names(s),
         (None, s) => ScoreSequences::Split(choice::<Split>("split", s.unwrap_or("val"))?),
     };
-    let dataset = dataset_arg(dataset)?;
+    let dataset = dataset.map(dataset_arg).transpose()?;
     let report = py
         .detach(|| score(&gt_root, pred_root.as_deref(), &which, dataset, |_, _| {}))
         .map_err(|e| match e {
@@ -83,15 +77,7 @@ pub fn stereo<'py>(
         }
     };
     let (l, r) = (image_arg(left, "left")?, image_arg(right, "right")?);
-    if (l.width, l.height) != (r.width, r.height) {
-        return Err(arg_error(
-            "right",
-            format!(
-                "{}x{} pixels, the left image is {}x{}",
-                r.width, r.height, l.width, l.height
-            ),
-        ));
-    }
+    check_pair(&l, &r)?;
     let calib = read_calib(calib)?;
     let geom = StereoGeometry::from_calib(&calib).map_err(|e| arg_error("calib", e))?;
     let backend = open_backend(py, backend, adapter)?;
@@ -148,7 +134,7 @@ pub fn render<'py>(
     backend: &str,
     adapter: Option<String>,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let map = dataset_arg(Some(dataset))?.expect("given").label_map();
+    let map = dataset_arg(dataset)?.label_map();
     let picture: Picture = choice("view", view)?;
     let mode: Mode = choice("mode", mode)?;
     let grid = VoxelGrid::SEMANTIC_KITTI;
@@ -248,7 +234,7 @@ pub fn write_demo(root: PathBuf) -> PyResult<PathBuf> {
 #[pyfunction]
 #[pyo3(signature = (dataset="semantickitti"))]
 pub fn classes(dataset: &str) -> PyResult<Vec<&'static str>> {
-    let map = dataset_arg(Some(dataset))?.expect("given").label_map();
+    let map = dataset_arg(dataset)?.label_map();
     Ok((0..map.num_classes() as u8)
         .map(|c| map.class_name(c).unwrap_or("?"))
         .collect())
@@ -259,7 +245,7 @@ pub fn classes(dataset: &str) -> PyResult<Vec<&'static str>> {
 #[pyfunction]
 #[pyo3(signature = (dataset="semantickitti"))]
 pub fn palette<'py>(py: Python<'py>, dataset: &str) -> PyResult<Bound<'py, PyAny>> {
-    let map = dataset_arg(Some(dataset))?.expect("given").label_map();
+    let map = dataset_arg(dataset)?.label_map();
     let n = map.num_classes();
     let rgb: Vec<u8> = (0..n as u8)
         .flat_map(|c| map.class_rgb(c).unwrap_or([0, 0, 0]))
