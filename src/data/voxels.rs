@@ -40,7 +40,12 @@ pub fn packed_len(grid: &VoxelGrid) -> usize {
 /// (262,144 bytes for SemanticKITTI), or one byte a voxel (2,097,152 bytes, 0 or 1), as
 /// SSCBench-KITTI-360's reader takes its `.invalid` files.
 pub fn read_mask(path: &Path, grid: &VoxelGrid) -> Result<Vec<bool>, DataError> {
-    let bytes = read_file(path)?;
+    parse_mask(&read_file(path)?, path, grid)
+}
+
+/// Parses the bytes of a voxel mask as [`read_mask`] reads them (`path` names it in
+/// errors).
+pub fn parse_mask(bytes: &[u8], path: &Path, grid: &VoxelGrid) -> Result<Vec<bool>, DataError> {
     if bytes.len() == grid.len() && grid.len() != packed_len(grid) {
         if let Some(i) = bytes.iter().position(|&b| b > 1) {
             return Err(DataError::format(
@@ -59,10 +64,10 @@ pub fn read_mask(path: &Path, grid: &VoxelGrid) -> Result<Vec<bool>, DataError> 
             "a bit-packed voxel mask (or {} bytes of one byte a voxel)",
             grid.len()
         ),
-        &bytes,
+        bytes,
         packed_len(grid),
     )?;
-    let mut bits = unpack_bits(&bytes);
+    let mut bits = unpack_bits(bytes);
     bits.truncate(grid.len());
     Ok(bits)
 }
@@ -76,8 +81,16 @@ pub fn write_mask(path: &Path, grid: &VoxelGrid, mask: &[bool]) -> Result<(), Da
 /// Reads a voxel `.label` file: uint16 little-endian raw ids, one per voxel
 /// (4,194,304 bytes for SemanticKITTI).
 pub fn read_voxel_labels(path: &Path, grid: &VoxelGrid) -> Result<Vec<u16>, DataError> {
-    let bytes = read_file(path)?;
-    check_size(path, "a uint16 voxel label grid", &bytes, grid.len() * 2)?;
+    parse_voxel_labels(&read_file(path)?, path, grid)
+}
+
+/// Parses the bytes of a voxel `.label` file (`path` names it in errors).
+pub fn parse_voxel_labels(
+    bytes: &[u8],
+    path: &Path,
+    grid: &VoxelGrid,
+) -> Result<Vec<u16>, DataError> {
+    check_size(path, "a uint16 voxel label grid", bytes, grid.len() * 2)?;
     Ok(bytes
         .chunks_exact(2)
         .map(|b| u16::from_le_bytes([b[0], b[1]]))
@@ -87,8 +100,12 @@ pub fn read_voxel_labels(path: &Path, grid: &VoxelGrid) -> Result<Vec<u16>, Data
 /// Writes a voxel `.label` file (uint16 LE raw ids) atomically.
 pub fn write_voxel_labels(path: &Path, grid: &VoxelGrid, labels: &[u16]) -> Result<(), DataError> {
     check_len(path, "label grid", labels.len(), grid)?;
-    let bytes: Vec<u8> = labels.iter().flat_map(|l| l.to_le_bytes()).collect();
-    write_atomic(path, &bytes)
+    write_atomic(path, &voxel_label_bytes(labels))
+}
+
+/// The bytes of a voxel `.label` file: uint16 little-endian raw ids.
+pub fn voxel_label_bytes(labels: &[u16]) -> Vec<u8> {
+    labels.iter().flat_map(|l| l.to_le_bytes()).collect()
 }
 
 /// Writes a predicted class grid as the official submission expects: raw ids through

@@ -388,28 +388,36 @@ impl App {
                 .fit_to_exact_size(img_size * scale)
                 .sense(egui::Sense::click_and_drag()),
         );
-        if self.tab == Tab::Scene {
-            let d = resp.drag_delta();
-            if d != egui::Vec2::ZERO {
-                if resp.dragged_by(egui::PointerButton::Primary) {
-                    self.camera.orbit(d.x, d.y);
-                } else {
-                    self.camera.pan(d.x, d.y);
-                }
-                self.dirty = true;
-            }
-            if resp.hovered() {
-                let scroll = ui.input(|i| i.smooth_scroll_delta.y);
-                if scroll != 0.0 {
-                    self.camera.zoom(scroll / 50.0);
-                    self.dirty = true;
-                }
-            }
+        if self.tab == Tab::Scene && drive_camera(&mut self.camera, &resp, ui) {
+            self.dirty = true;
         }
         if self.dirty {
             ui.ctx().request_repaint();
         }
     }
+}
+
+/// Moves `camera` by the pointer on the 3D view's `resp`: drag orbits, right or middle
+/// drag pans, scroll zooms. True when it moved (the view must be drawn again).
+pub fn drive_camera(camera: &mut OrbitCamera, resp: &egui::Response, ui: &egui::Ui) -> bool {
+    let mut moved = false;
+    let d = resp.drag_delta();
+    if d != egui::Vec2::ZERO {
+        if resp.dragged_by(egui::PointerButton::Primary) {
+            camera.orbit(d.x, d.y);
+        } else {
+            camera.pan(d.x, d.y);
+        }
+        moved = true;
+    }
+    if resp.hovered() {
+        let scroll = ui.input(|i| i.smooth_scroll_delta.y);
+        if scroll != 0.0 {
+            camera.zoom(scroll / 50.0);
+            moved = true;
+        }
+    }
+    moved
 }
 
 impl eframe::App for App {

@@ -9,8 +9,8 @@ use std::rc::Rc;
 
 use eframe::egui;
 use sphere::data::SEMANTIC_KITTI;
+use sphere::viewer::app::drive_camera;
 use sphere::viewer::camera::OrbitCamera;
-use sphere::viewer::frame::ViewerFrame;
 use sphere::viewer::picture::{camera_for, frame_layers};
 use sphere::viewer::render::{Renderer, Shading};
 use sphere::viewer::scene::{Mode, Overlays, VoxelStyle};
@@ -106,7 +106,6 @@ impl App {
             camera: OrbitCamera::default_for(glam::Vec3::new(25.6, 0.0, -1.0), 51.2),
             demo: opts.autorun.unwrap_or(0),
         };
-        platform::log("session ready");
         if let Some(f) = opts.autorun {
             let no_stereo = opts.no_stereo;
             app.start(cc.egui_ctx.clone(), async move {
@@ -188,19 +187,6 @@ impl App {
         });
     }
 
-    fn viewer_frame(done: &Completed) -> ViewerFrame {
-        ViewerFrame {
-            sequence: String::new(),
-            frame: 0,
-            grid: sphere::data::VoxelGrid::SEMANTIC_KITTI,
-            pred: Some(done.labels.clone()),
-            gt: done.gt.clone(),
-            image: Some(done.left.clone()),
-            calib: Some(done.calib.clone()),
-            extras: done.extras.clone(),
-        }
-    }
-
     /// Draws the 3D view into the texture egui shows (no readback).
     fn draw_scene(&mut self, done: &Completed, size: [u32; 2]) -> egui::TextureId {
         let size = [size[0].max(16), size[1].max(16)];
@@ -240,8 +226,7 @@ impl App {
         }
         let (texture, id, _) = self.texture.as_ref().expect("made above");
         if self.dirty {
-            let frame = Self::viewer_frame(done);
-            let layers = frame_layers(&frame, &SEMANTIC_KITTI, &self.style, &self.overlays);
+            let layers = frame_layers(&done.view, &SEMANTIC_KITTI, &self.style, &self.overlays);
             let view = texture.create_view(&Default::default());
             let mut encoder = self
                 .device
@@ -282,8 +267,7 @@ impl eframe::App for App {
             self.dirty = true;
             if let Some(done) = &result {
                 if self.seen == 1 {
-                    self.camera =
-                        camera_for(&Self::viewer_frame(done).grid, self.style.mode, false);
+                    self.camera = camera_for(&done.view.grid, self.style.mode, false);
                 }
             }
         }
@@ -371,21 +355,8 @@ impl eframe::App for App {
             let id = self.draw_scene(&done, size);
             let response =
                 ui.add(egui::Image::new((id, avail)).sense(egui::Sense::click_and_drag()));
-            let d = response.drag_delta();
-            if d != egui::Vec2::ZERO {
-                if response.dragged_by(egui::PointerButton::Primary) {
-                    self.camera.orbit(d.x, d.y);
-                } else {
-                    self.camera.pan(d.x, d.y);
-                }
+            if drive_camera(&mut self.camera, &response, ui) {
                 self.dirty = true;
-            }
-            if response.hovered() {
-                let scroll = ctx.input(|i| i.smooth_scroll_delta.y);
-                if scroll != 0.0 {
-                    self.camera.zoom(scroll / 50.0);
-                    self.dirty = true;
-                }
             }
         });
     }

@@ -31,10 +31,6 @@ mod imp {
         Ok(out)
     }
 
-    pub fn log(message: &str) {
-        web_sys::console::log_1(&format!("sphere: {message}").into());
-    }
-
     pub fn now_seconds() -> f64 {
         web_sys::window()
             .and_then(|w| w.performance())
@@ -146,10 +142,6 @@ mod imp {
 
     pub fn download(name: &str, bytes: &[u8]) {
         let _ = std::fs::write(name, bytes);
-    }
-
-    pub fn log(message: &str) {
-        eprintln!("sphere: {message}");
     }
 
     pub fn publish(_done: &Completed, _seconds: f64) {}

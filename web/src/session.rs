@@ -6,11 +6,11 @@
 use std::path::{Path, PathBuf};
 
 use sphere::backend::Backend;
-use sphere::data::calib::{Calib, Mat4};
+use sphere::data::calib::Calib;
 use sphere::data::grid::to_submission_grid;
 use sphere::data::image::{decode_rgb, RgbImage};
 use sphere::data::points::parse_points;
-use sphere::data::voxels::unpack_bits;
+use sphere::data::voxels::{parse_mask, parse_voxel_labels, voxel_label_bytes};
 use sphere::data::{DataError, VoxelGrid, SEMANTIC_KITTI};
 use sphere::eval::{ConfusionMatrix, Report};
 use sphere::input::depth_to_points;
@@ -18,7 +18,7 @@ use sphere::model::frame::{p2, projection, FrameInput, View};
 use sphere::model::stages::{stage_index, STAGES};
 use sphere::model::{Config, Engine, EngineOptions, Weights};
 use sphere::stereo::{disparity_to_depth, SgmConfig, StereoGeometry, StereoMatchers};
-use sphere::viewer::frame::{model_extras, ModelExtras};
+use sphere::viewer::frame::{model_extras, ViewerFrame};
 
 /// One frame's files: the left image and calibration, and optionally the right image
 /// (stereo depth), a points `.bin` (used instead of stereo) and voxel ground truth.
@@ -59,16 +59,15 @@ pub fn demo_frame(frame: u32) -> Result<FrameFiles, SessionError> {
     };
     let calib_rel = format!("{seq}/calib.txt");
     let calib_text = String::from_utf8_lossy(demo(&calib_rel)?).into_owned();
+    let grid = VoxelGrid::SEMANTIC_KITTI;
     let gt = match sphere::assets::demo_file(&name("voxels", "label")) {
         None => None,
         Some(label) => {
             let path = PathBuf::from(name("voxels", "label"));
-            let raw: Vec<u16> = label
-                .chunks_exact(2)
-                .map(|b| u16::from_le_bytes([b[0], b[1]]))
-                .collect();
+            let raw = parse_voxel_labels(label, &path, &grid)?;
             let classes = SEMANTIC_KITTI.to_completion_classes(&raw, &path)?;
-            let invalid = unpack_bits(demo(&name("voxels", "invalid"))?);
+            let invalid_rel = name("voxels", "invalid");
+            let invalid = parse_mask(demo(&invalid_rel)?, Path::new(&invalid_rel), &grid)?;
             Some((classes, invalid))
         }
     };
@@ -129,15 +128,12 @@ pub fn dropped_frame(files: &[(String, Vec<u8>)]) -> Result<FrameFiles, SessionE
 /// What a completed frame gives the page.
 pub struct Completed {
     pub name: String,
-    /// Classes on the 256 x 256 x 32 grid.
-    pub labels: Vec<u8>,
+    /// What the viewer draws: the classes on the 256 x 256 x 32 grid, the ground truth,
+    /// the left image and calibration, and the model's FOV, anchors and Gaussians.
+    pub view: ViewerFrame,
     /// The submission file's bytes (uint16 raw ids), as `sphere complete` writes them.
     pub label_file: Vec<u8>,
-    pub gt: Option<Vec<u8>>,
     pub report: Option<Report>,
-    pub extras: ModelExtras,
-    pub left: RgbImage,
-    pub calib: (Calib, Mat4),
     /// Device seconds per stage (GPU timestamps when the adapter has them).
     pub stages: Vec<(&'static str, f64)>,
     /// The depth source used.
@@ -184,7 +180,6 @@ impl Session {
         let (points, depth) = match (&f.points, &f.right) {
             (Some(p), _) => (Some(p.clone()), "points (.bin)"),
             (None, Some(right)) => {
-                crate::platform::log("stereo matching");
                 let geom = StereoGeometry::from_calib(&f.calib)
                     .map_err(|e| SessionError::Other(format!("calib: {e}")))?;
                 let disp = self
@@ -210,32 +205,23 @@ impl Session {
             })],
             points,
         };
-        crate::platform::log("network");
         let pred = self.engine.run_async(&input).await?;
-        crate::platform::log("network done");
         let grid = VoxelGrid::SEMANTIC_KITTI;
         let labels = to_submission_grid(&pred.labels, self.config.output_grid, grid.dims)
             .map_err(|e| SessionError::Other(e.to_string()))?;
         let raw = SEMANTIC_KITTI.to_raw_ids(&labels, Path::new("labels"))?;
-        let label_file = raw.iter().flat_map(|v| v.to_le_bytes()).collect();
-        let report = f.gt.as_ref().map(|(gt, invalid)| {
-            let mut cm = ConfusionMatrix::new(SEMANTIC_KITTI.num_classes());
-            cm.add_frame(&labels, gt, invalid)
-                .map(|_| {
-                    Report::new(
-                        &SEMANTIC_KITTI,
-                        &[sphere::assets::DEMO_SEQUENCE.to_string()],
-                        1,
-                        &cm,
-                    )
-                    .with_depth_source(if depth == "stereo" {
-                        "stereo"
-                    } else {
-                        "none"
-                    })
-                })
-                .ok()
-        });
+        let label_file = voxel_label_bytes(&raw);
+        let report = match &f.gt {
+            Some((gt, invalid)) => {
+                let mut cm = ConfusionMatrix::new(SEMANTIC_KITTI.num_classes());
+                cm.add_frame(&labels, gt, invalid)
+                    .map_err(|e| SessionError::Other(format!("scoring {}: {e}", f.name)))?;
+                let seqs = [sphere::assets::DEMO_SEQUENCE.to_string()];
+                let source = if depth == "stereo" { "stereo" } else { "none" };
+                Some(Report::new(&SEMANTIC_KITTI, &seqs, 1, &cm).with_depth_source(source))
+            }
+            None => None,
+        };
         let mut stages = vec![0.0; STAGES.len()];
         if let Some(p) = self.engine.profile() {
             for n in &p.nodes {
@@ -244,13 +230,18 @@ impl Session {
         }
         Ok(Completed {
             name: f.name.clone(),
-            labels,
+            view: ViewerFrame {
+                sequence: String::new(),
+                frame: 0,
+                grid,
+                pred: Some(labels),
+                gt: f.gt.as_ref().map(|(g, _)| g.clone()),
+                image: Some(f.left.clone()),
+                calib: Some((f.calib.clone(), tr)),
+                extras: model_extras(&self.engine, &pred),
+            },
             label_file,
-            gt: f.gt.as_ref().map(|(g, _)| g.clone()),
-            report: report.flatten(),
-            extras: model_extras(&self.engine, &pred),
-            left: f.left.clone(),
-            calib: (f.calib.clone(), tr),
+            report,
             stages: STAGES.iter().copied().zip(stages).collect(),
             depth,
         })
@@ -307,7 +298,7 @@ mod tests {
             let grid = VoxelGrid::SEMANTIC_KITTI;
             let want =
                 to_submission_grid(&pred.labels, session.config.output_grid, grid.dims).unwrap();
-            assert_eq!(done.labels, want, "frame {frame}");
+            assert_eq!(done.view.pred.as_ref(), Some(&want), "frame {frame}");
             assert_eq!(done.label_file.len(), grid.len() * 2);
             assert_eq!(done.depth, "stereo");
             assert_eq!(
