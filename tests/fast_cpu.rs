@@ -5,6 +5,7 @@ use std::sync::Arc;
 
 use sphere::ops::conv::Conv;
 use sphere::ops::matmul::{Linear, MatMul};
+use sphere::ops::winograd::{self, Axis};
 use sphere::ops::Op;
 use sphere::selfcheck::{random_tensor, random_values};
 
@@ -82,4 +83,91 @@ fn head_fast_path_equals_the_reference_bit_for_bit() {
     let touched = want[3].as_f32().iter().filter(|v| **v != 0.0).count();
     println!("{touched} of {} V_gauss values are non-zero", want[3].len());
     assert!(touched > 100, "the Gaussians must reach some voxels");
+}
+
+/// Runs `conv` through the Winograd path with the given per-axis algorithms.
+fn winograd(conv: &Conv, axes: [Axis; 3], ins: &[sphere::HostTensor]) -> sphere::HostTensor {
+    let g = conv.geom(&ins[0].shape).unwrap();
+    let u = winograd::transform_weights(conv.weight.as_f32(), g.oc, g.ic, g.k, &axes);
+    winograd::conv(conv, axes, &u, &ins[0], ins.get(1))
+}
+
+#[test]
+fn winograd_convolutions_match_the_direct_reference() {
+    // (input channels, output channels, spatial dims, kernel, padding per axis, residual)
+    type Case = (usize, usize, Vec<usize>, Vec<usize>, Vec<usize>, bool);
+    let cases: Vec<Case> = vec![
+        (5, 7, vec![17, 13, 5], vec![3, 3, 3], vec![1, 1, 1], false),
+        (4, 3, vec![6, 10, 5], vec![3, 3, 3], vec![0, 0, 0], true),
+        // Several blocks (3 with F(4,4,2)) and edge tiles on every axis.
+        (
+            160,
+            3,
+            vec![41, 39, 11],
+            vec![3, 3, 3],
+            vec![1, 1, 1],
+            false,
+        ),
+        // A 3D conv with a 1-tap axis (the identity there), padded on it.
+        (3, 4, vec![5, 9, 7], vec![1, 3, 3], vec![1, 1, 1], true),
+        (5, 6, vec![31, 29], vec![3, 3], vec![1, 1], true),
+        // An axis shorter than a tile, and runs that split a plane (3 tiles a row).
+        (7, 5, vec![3, 50], vec![3, 3], vec![1, 1], false),
+        (2, 3, vec![700, 9], vec![3, 3], vec![1, 1], false),
+    ];
+    let mut worst = 0.0f32;
+    for (i, (ic, oc, dims, k, p, residual)) in cases.into_iter().enumerate() {
+        let seed = 20 + 4 * i as u64;
+        let mut wshape = vec![oc, ic];
+        wshape.extend(&k);
+        let mut xshape = vec![ic];
+        xshape.extend(&dims);
+        let mut conv = Conv::new(
+            random_tensor(&wshape, seed),
+            Some(random_values(oc, seed + 1)),
+            1,
+            0,
+        )
+        .relu(true)
+        .with_residual(residual);
+        conv.padding = p.clone();
+        let mut ins = vec![random_tensor(&xshape, seed + 2)];
+        if residual {
+            ins.push(random_tensor(&conv.out_shape(&xshape).unwrap(), seed + 3));
+        }
+        let g = conv.geom(&xshape).unwrap();
+        let chosen = winograd::axes(&g).expect("Winograd applies to a stride-1 3x3(x3) conv");
+        let refs: Vec<&sphere::HostTensor> = ins.iter().collect();
+        let want = conv.reference(&ins[0], ins.get(1));
+        // The engine's choice through the cpu backend's dispatch, then every
+        // combination of F(2,3) and F(4,3) on the 3-tap axes.
+        let mut runs = vec![(chosen, Op::new(conv.clone()).cpu_fast(&refs).remove(0))];
+        for bits in 0..8u32 {
+            if (0..3).any(|a| g.k[a] == 1 && bits & (1 << a) != 0) {
+                continue;
+            }
+            let axes = [0, 1, 2].map(|a| match (g.k[a], bits & (1 << a) != 0) {
+                (1, _) => winograd::F1,
+                (_, true) => winograd::F4,
+                (_, false) => winograd::F2,
+            });
+            runs.push((axes, winograd(&conv, axes, &ins)));
+        }
+        for (i, (axes, got)) in runs.iter().enumerate() {
+            let err = got.max_abs_diff(&want);
+            let rel = err / want.max_abs();
+            worst = worst.max(rel);
+            let m = axes.map(|a| a.m);
+            let how = if i == 0 { "(the engine's choice)" } else { "" };
+            println!(
+                "winograd {ic}->{oc} {dims:?} k{k:?} p{p:?} F{m:?} {how}: max abs error {err:.3e} ({rel:.2e} of max |y|)"
+            );
+            assert!(
+                err <= 1e-5 + 1e-4 * want.max_abs(),
+                "{err} against max |y| {}",
+                want.max_abs()
+            );
+        }
+    }
+    println!("worst relative error {worst:.2e}");
 }

@@ -1,4 +1,5 @@
-//! The cpu backend's fast path: convolutions (im2col in chunks) and matrix products
+//! The cpu backend's fast path: convolutions (Winograd where it applies, see
+//! `winograd`, else im2col in chunks) and matrix products
 //! through a SIMD GEMM (`matrixmultiply`, threaded). The plain references in each op
 //! module stay the test oracle; tests/fast_cpu.rs checks this path against them.
 
@@ -22,7 +23,7 @@ pub fn threads() -> usize {
 const CHUNK_VALUES: usize = 4 << 20;
 
 /// `C[m, n] (row stride ldc) = A[m, k] B[k, n]` (row-major, contiguous A and B).
-fn sgemm(m: usize, k: usize, n: usize, a: &[f32], b: &[f32], c: &mut [f32], ldc: usize) {
+pub(crate) fn sgemm(m: usize, k: usize, n: usize, a: &[f32], b: &[f32], c: &mut [f32], ldc: usize) {
     sgemm_strided(m, k, n, a, b, (n, 1), c, ldc);
 }
 
@@ -137,6 +138,13 @@ fn im2col_row(g: &super::conv::Geom, xv: &[f32], row: usize, p0: usize, dst: &mu
 /// Convolution through im2col + GEMM, same epilogue as the reference.
 pub fn conv(op: &Conv, x: &HostTensor, residual: Option<&HostTensor>) -> HostTensor {
     let g = op.geom(&x.shape).expect("shape checked by the graph");
+    if let Some(axes) = super::winograd::axes(&g).filter(|_| super::winograd::enabled()) {
+        let w = op.weight.as_f32();
+        let u = op
+            .winograd_weights
+            .get_or_init(|| super::winograd::transform_weights(w, g.oc, g.ic, g.k, &axes));
+        return super::winograd::conv(op, axes, u, x, residual);
+    }
     let out_shape = op.out_shape(&x.shape).expect("checked");
     let taps = g.k.iter().product::<usize>();
     let kdim = g.ic * taps;

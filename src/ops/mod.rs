@@ -22,6 +22,7 @@ pub mod stereo;
 pub mod topk;
 pub mod tpv;
 pub mod upsample;
+pub mod winograd;
 
 use std::fmt;
 use std::sync::Arc;

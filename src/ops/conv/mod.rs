@@ -48,6 +48,8 @@ pub struct Conv {
     pub residual: bool,
     /// The output's dtype: f32, or f16 (storage; the sums stay f32).
     pub out: DType,
+    /// Winograd-transformed weights of the cpu backend, made on its first run.
+    pub winograd_weights: super::winograd::WeightCache,
 }
 
 /// Geometry normalised to three spatial axes.
@@ -89,6 +91,7 @@ impl Conv {
             relu: false,
             residual: false,
             out: DType::F32,
+            winograd_weights: Default::default(),
         }
     }
     /// Stores the output as `dtype` (f32 or f16).
