@@ -19,10 +19,12 @@ use super::gaussian::GAUSSIAN_LEN;
 use super::launch::{
     const_f32, unused, Bind, DeviceCaps, Launch, TensorDesc, UNIFORM_ARRAY_FLOATS,
 };
-use super::sh::{rotation, sh_basis};
+use super::sh::{rotation, sh_basis_into};
 use super::upsample::{blend, source};
 use super::{op_err, OpError};
 use crate::tensor::{DType, HostTensor};
+
+mod lanes;
 
 /// Output voxels per tile edge of the Gaussian bins.
 pub const TILE: usize = 8;
@@ -108,6 +110,9 @@ impl HeadSplat {
         let (n_n, k_n) = (self.classes, g.shape[0]);
         let (v_n, plane) = (xo * yo * zo, yo * zo);
         let gv = g.as_f32();
+        // The fast path's per-Gaussian rotations (the reference recomputes them).
+        let rot = if filter { lanes::rotations(g) } else { Vec::new() };
+        let rot = &rot;
         let mut planes: Vec<Option<PlaneOut>> = (0..xo).map(|_| None).collect();
         let per = xo.div_ceil(threads.max(1));
         std::thread::scope(|scope| {
@@ -122,18 +127,23 @@ impl HeadSplat {
                                 !filter || (cx - p[0]).abs() <= 3.0 * p[3].max(p[4]).max(p[5])
                             })
                             .collect();
-                        *slot = Some(self.plane(f, g, e, a, &list));
+                        *slot = Some(if filter {
+                            lanes::plane(self, [f, g, e], a, &list, rot)
+                        } else {
+                            self.plane(f, g, e, a, &list)
+                        });
                     }
                 });
             }
         });
         let mut labels = vec![0u32; v_n];
-        let mut v_voxel = vec![0.0f32; n_n * v_n];
-        let mut v_gauss = vec![0.0f32; n_n * v_n];
+        let keep = self.keep_logits;
+        let mut v_voxel = vec![0.0f32; if keep { n_n * v_n } else { 0 }];
+        let mut v_gauss = vec![0.0f32; if keep { n_n * v_n } else { 0 }];
         for (a, p) in planes.into_iter().enumerate() {
             let p = p.expect("every plane computed");
             labels[a * plane..(a + 1) * plane].copy_from_slice(&p.labels);
-            for n in 0..n_n {
+            for n in (0..n_n).filter(|_| keep) {
                 let dst = n * v_n + a * plane;
                 v_voxel[dst..dst + plane].copy_from_slice(&p.v_voxel[n * plane..(n + 1) * plane]);
                 v_gauss[dst..dst + plane].copy_from_slice(&p.v_gauss[n * plane..(n + 1) * plane]);
@@ -164,13 +174,14 @@ impl HeadSplat {
         let u = self.upsample;
         let (yo, zo) = (y_n * u, z_n * u);
         let (n_n, j_n) = (self.classes, self.coeffs());
-        let plane = yo * zo;
+        let (plane, keep) = (yo * zo, self.keep_logits);
         let (fv, gv, ev) = (f.as_f32(), g.as_f32(), e.as_f32());
         let at = |c: usize, i: usize, j: usize, k: usize| fv[((c * x_n + i) * y_n + j) * z_n + k];
         let mut out = PlaneOut {
             labels: vec![0u32; plane],
-            v_voxel: vec![0.0f32; n_n * plane],
-            v_gauss: vec![0.0f32; n_n * plane],
+            // The logits only when they are outputs.
+            v_voxel: vec![0.0f32; if keep { n_n * plane } else { 0 }],
+            v_gauss: vec![0.0f32; if keep { n_n * plane } else { 0 }],
         };
         let mut feat = vec![0.0f32; c_n];
         let tx = source(a, u, x_n);
@@ -226,8 +237,10 @@ impl HeadSplat {
                         s += wc * fc;
                     }
                     let logit = s + self.linear_bias[n];
-                    out.v_voxel[n * plane + idx] = logit;
-                    out.v_gauss[n * plane + idx] = gn;
+                    if keep {
+                        out.v_voxel[n * plane + idx] = logit;
+                        out.v_gauss[n * plane + idx] = gn;
+                    }
                     let total = logit + gn;
                     if n == 0 || total > best_v {
                         best = n;
@@ -301,7 +314,8 @@ impl OpKernel for HeadSplat {
     }
 
     /// The cpu backend: x-planes in parallel, each visiting only the Gaussians whose
-    /// cube spans its x (anchor order kept, so the sums are the reference's bit for bit).
+    /// cube spans its x, z-rows as vector lanes (`lanes`; anchor order and every sum's
+    /// order kept, so the results are the reference's bit for bit).
     fn cpu_fast(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
         let threads = super::fast::threads();
         self.cpu_planes(ins[0], ins[1], ins[2], threads, true)
@@ -369,13 +383,24 @@ impl OpKernel for HeadSplat {
 
 /// Adds one Gaussian's contribution at `centre` (voxel units) to `acc[N]`.
 pub fn splat_one(p: &[f32], f_exp: &[f32], centre: [f32; 3], degree: usize, acc: &mut [f32]) {
-    let (m, s, q, alpha) = (&p[0..3], &p[3..6], &p[6..10], p[10]);
+    splat_rotated(p, &rotation(&p[6..10]), f_exp, centre, degree, acc);
+}
+
+/// [`splat_one`] with the Gaussian's rotation matrix `r` given.
+pub fn splat_rotated(
+    p: &[f32],
+    r: &[[f32; 3]; 3],
+    f_exp: &[f32],
+    centre: [f32; 3],
+    degree: usize,
+    acc: &mut [f32],
+) {
+    let (m, s, alpha) = (&p[0..3], &p[3..6], p[10]);
     let radius = 3.0 * s[0].max(s[1]).max(s[2]);
     let d = [centre[0] - m[0], centre[1] - m[1], centre[2] - m[2]];
     if d.iter().any(|v| v.abs() > radius) {
         return;
     }
-    let r = rotation(q);
     let mut qf = 0.0f32;
     for k in 0..3 {
         let rd = d[0] * r[0][k] + d[1] * r[1][k] + d[2] * r[2][k];
@@ -383,8 +408,9 @@ pub fn splat_one(p: &[f32], f_exp: &[f32], centre: [f32; 3], degree: usize, acc:
         qf += t * t;
     }
     let norm = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt().max(1e-6);
-    let y = sh_basis([d[0] / norm, d[1] / norm, d[2] / norm], degree);
-    let j_n = y.len();
+    let mut basis = [0.0f32; 16];
+    let j_n = sh_basis_into([d[0] / norm, d[1] / norm, d[2] / norm], degree, &mut basis);
+    let y = &basis[..j_n];
     let weight = alpha * (-0.5 * qf).exp();
     for (n, a) in acc.iter_mut().enumerate() {
         let mut v = 0.0f32;

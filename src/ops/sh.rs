@@ -23,14 +23,21 @@ pub const SH_C3: [f32; 7] = [
 
 /// Real SH basis of degree <= 3 at a unit direction, 3DGS constants and order.
 pub fn sh_basis(d: [f32; 3], degree: usize) -> Vec<f32> {
+    let mut out = [0.0f32; 16];
+    let n = sh_basis_into(d, degree, &mut out);
+    out[..n].to_vec()
+}
+
+/// [`sh_basis`] into `out`, returning the number of coefficients, (degree + 1)^2.
+pub fn sh_basis_into(d: [f32; 3], degree: usize, out: &mut [f32; 16]) -> usize {
     let [x, y, z] = d;
-    let mut out = vec![SH_C0];
+    out[0] = SH_C0;
     if degree >= 1 {
-        out.extend([-SH_C1 * y, SH_C1 * z, -SH_C1 * x]);
+        out[1..4].copy_from_slice(&[-SH_C1 * y, SH_C1 * z, -SH_C1 * x]);
     }
     if degree >= 2 {
         let (xx, yy, zz, xy, yz, xz) = (x * x, y * y, z * z, x * y, y * z, x * z);
-        out.extend([
+        out[4..9].copy_from_slice(&[
             SH_C2[0] * xy,
             SH_C2[1] * yz,
             SH_C2[2] * (2.0 * zz - xx - yy),
@@ -38,7 +45,7 @@ pub fn sh_basis(d: [f32; 3], degree: usize) -> Vec<f32> {
             SH_C2[4] * (xx - yy),
         ]);
         if degree >= 3 {
-            out.extend([
+            out[9..16].copy_from_slice(&[
                 SH_C3[0] * y * (3.0 * xx - yy),
                 SH_C3[1] * xy * z,
                 SH_C3[2] * y * (4.0 * zz - xx - yy),
@@ -49,7 +56,7 @@ pub fn sh_basis(d: [f32; 3], degree: usize) -> Vec<f32> {
             ]);
         }
     }
-    out
+    (degree.min(3) + 1) * (degree.min(3) + 1)
 }
 
 /// Rotation matrix of a unit quaternion (w, x, y, z), 3DGS `build_rotation`.
