@@ -171,3 +171,70 @@ fn winograd_convolutions_match_the_direct_reference() {
     }
     println!("worst relative error {worst:.2e}");
 }
+
+/// Ops whose cpu backend path splits the work over threads: the same bytes as the
+/// reference (each value is computed alone, in the same order).
+#[test]
+fn threaded_cpu_ops_equal_their_references_bit_for_bit() {
+    use sphere::ops::pool::{MaxAxis, MaxPool2d};
+    use sphere::ops::tpv::TpvFuse;
+    use sphere::ops::upsample::Upsample3d;
+    let (c, x, y, z) = (5, 9, 7, 6);
+    let tpv_ins = [
+        random_tensor(&[3, x, y, z], 50),
+        random_tensor(&[c, x, y], 51),
+        random_tensor(&[c, y, z], 52),
+        random_tensor(&[c, x, z], 53),
+        random_tensor(&[c, x, y, z], 54),
+    ];
+    let cases: Vec<(&str, Op, Vec<sphere::HostTensor>)> = vec![
+        (
+            "upsample x2",
+            Op::new(Upsample3d { factor: 2 }),
+            vec![random_tensor(&[c, x, y, z], 55)],
+        ),
+        (
+            "upsample x4",
+            Op::new(Upsample3d { factor: 4 }),
+            vec![random_tensor(&[3, 5, 3, 2], 56)],
+        ),
+        (
+            "maxpool 3/2",
+            Op::new(MaxPool2d {
+                kernel: 3,
+                stride: 2,
+                padding: 1,
+            }),
+            vec![random_tensor(&[7, 31, 45], 57)],
+        ),
+        (
+            "max over axis 1",
+            Op::new(MaxAxis { axis: 1 }),
+            vec![random_tensor(&[c, x, y, z], 58)],
+        ),
+        (
+            "max over axis 3",
+            Op::new(MaxAxis { axis: 3 }),
+            vec![random_tensor(&[c, x, y, z], 59)],
+        ),
+        (
+            "tpv fuse cosine",
+            Op::new(TpvFuse { cosine: true }),
+            tpv_ins.to_vec(),
+        ),
+        (
+            "tpv fuse dot",
+            Op::new(TpvFuse { cosine: false }),
+            tpv_ins.to_vec(),
+        ),
+    ];
+    for (label, op, ins) in cases {
+        let refs: Vec<&sphere::HostTensor> = ins.iter().collect();
+        let (want, got) = (op.cpu(&refs), op.cpu_fast(&refs));
+        assert_eq!(got, want, "{label}");
+        assert!(
+            want[0].max_abs() > 0.0,
+            "{label}: a zero output proves nothing"
+        );
+    }
+}

@@ -166,3 +166,27 @@ fn border_voxels_get_the_reference_fov_decision_on_the_gpu() {
     println!("{flips} voxels whose fov a fused multiply-add would flip, in {tried} projections");
     assert!(flips >= 24, "found only {flips} border voxels to check");
 }
+
+#[test]
+fn the_cpu_backends_threaded_lift_equals_the_reference_bit_for_bit() {
+    let l = lift();
+    let (hf, wf) = (IMAGE[0].div_ceil(16), IMAGE[1].div_ceil(16));
+    // Two frames (the second a nudged camera), 5 channels.
+    let mut proj = vec![0.0f32; 2 * PROJ_STRIDE];
+    for (t, seed) in [3u64, 8].into_iter().enumerate() {
+        proj[t * PROJ_STRIDE..t * PROJ_STRIDE + 12].copy_from_slice(&projection(seed));
+        proj[t * PROJ_STRIDE + 12] = 1.0;
+    }
+    let feats = HostTensor::f32(&[2, 5, hf, wf], random_values(10 * hf * wf, 41));
+    let proj = HostTensor::f32(&[2, PROJ_STRIDE], proj);
+    let op = Op::new(l);
+    let want = op.cpu(&[&feats, &proj]);
+    let got = op.cpu_fast(&[&feats, &proj]);
+    let seen = want[1].as_u32().iter().filter(|&&v| v == 1).count();
+    println!("{seen} of {} voxels in view of frame 0", want[1].len());
+    assert!(
+        seen > 100 && seen < want[1].len(),
+        "the test camera must see part of the grid"
+    );
+    assert_eq!(got, want);
+}

@@ -3,6 +3,8 @@
 //! through a SIMD GEMM (`matrixmultiply`, threaded). The plain references in each op
 //! module stay the test oracle; tests/fast_cpu.rs checks this path against them.
 
+use std::ops::Range;
+
 use super::conv::Conv;
 use crate::tensor::HostTensor;
 
@@ -17,6 +19,42 @@ pub fn threads() -> usize {
         .and_then(|v| v.trim().parse::<usize>().ok())
         .filter(|&n| n > 0)
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+}
+
+/// Runs `f` on one contiguous part of `0..n` per thread of the cpu backend and returns
+/// each part's range and result, in order. The parts' results are what a single call
+/// `f(0..n)` would give piecewise when `f` treats every index on its own.
+pub fn par_ranges<T: Send>(
+    n: usize,
+    f: impl Fn(Range<usize>) -> T + Sync,
+) -> Vec<(Range<usize>, T)> {
+    let per = n.div_ceil(threads().min(n).max(1)).max(1);
+    let f = &f;
+    std::thread::scope(|scope| {
+        let parts: Vec<_> = (0..n)
+            .step_by(per)
+            .map(|a| {
+                let r = a..(a + per).min(n);
+                (r.clone(), scope.spawn(move || f(r)))
+            })
+            .collect();
+        parts
+            .into_iter()
+            .map(|(r, h)| (r, h.join().expect("a cpu backend worker panicked")))
+            .collect()
+    })
+}
+
+/// `[rows, n]` values from per-range parts `[rows, range.len()]` (rows outermost in each).
+pub fn join_columns(rows: usize, n: usize, parts: &[(Range<usize>, Vec<f32>)]) -> Vec<f32> {
+    let mut out = vec![0.0f32; rows * n];
+    for (r, part) in parts {
+        for row in 0..rows {
+            out[row * n + r.start..row * n + r.end]
+                .copy_from_slice(&part[row * r.len()..(row + 1) * r.len()]);
+        }
+    }
+    out
 }
 
 /// Largest im2col chunk, in f32 values (16 MiB).

@@ -111,7 +111,11 @@ impl HeadSplat {
         let (v_n, plane) = (xo * yo * zo, yo * zo);
         let gv = g.as_f32();
         // The fast path's per-Gaussian rotations (the reference recomputes them).
-        let rot = if filter { lanes::rotations(g) } else { Vec::new() };
+        let rot = if filter {
+            lanes::rotations(g)
+        } else {
+            Vec::new()
+        };
         let rot = &rot;
         let mut planes: Vec<Option<PlaneOut>> = (0..xo).map(|_| None).collect();
         let per = xo.div_ceil(threads.max(1));

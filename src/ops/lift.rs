@@ -5,6 +5,8 @@
 //! `q.z > 0.1` and the pixel lies in the cropped image, sampling at feature pixel
 //! `((u + 0.5) / 16 - 0.5, (v + 0.5) / 16 - 0.5)` with zero outside.
 
+use std::ops::Range;
+
 use bytemuck::{Pod, Zeroable};
 
 use super::contract::{InputDtype, InputMeta, Launches, OpKernel, OutputMeta};
@@ -89,50 +91,30 @@ fn taps(
     Some(out)
 }
 
-impl OpKernel for Lift {
-    fn name(&self) -> &'static str {
-        "lift"
-    }
-    fn arity(&self) -> usize {
-        2
-    }
-    fn input_dtype(&self, i: usize) -> InputDtype {
-        [InputDtype::F32OrF16, InputDtype::F32][i]
-    }
-    fn infer(&self, ins: &[InputMeta]) -> Result<Vec<OutputMeta>, OpError> {
-        let ((feats, dtype), (proj, _)) = (ins[0], ins[1]);
-        if feats.len() != 4
-            || proj != [feats[0], PROJ_STRIDE]
-            || feats[0] == 0
-            || feats[0] > MAX_FRAMES
-        {
-            return op_err(format!(
-                "lift takes features [T <= {MAX_FRAMES}, C, Hf, Wf] and projections [T, {PROJ_STRIDE}], got {feats:?} and {proj:?}"
-            ));
-        }
-        let [x, y, z] = self.grid;
-        // F_lift is stored like the features.
-        Ok(vec![
-            (vec![feats[1], x, y, z], dtype),
-            (vec![x, y, z], DType::U32),
-        ])
-    }
+/// F_lift `[C, n]` and the FOV mask of a range of n voxels.
+type LiftPart = (Vec<f32>, Vec<u32>);
 
-    fn cpu(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
-        let (feats, proj) = (ins[0], ins[1]);
+impl Lift {
+    /// F_lift `[C, voxels.len()]` and the FOV mask of the voxels `voxels`.
+    fn voxels(
+        &self,
+        feats: &HostTensor,
+        proj: &HostTensor,
+        voxels: Range<usize>,
+    ) -> (Vec<f32>, Vec<u32>) {
         let (t_n, c_n, hf, wf) = (
             feats.shape[0],
             feats.shape[1],
             feats.shape[2],
             feats.shape[3],
         );
-        let [gx, gy, gz] = self.grid;
-        let v_n = gx * gy * gz;
+        let [_, gy, gz] = self.grid;
+        let v_n = voxels.len();
         let (f, pm) = (feats.as_f32(), proj.as_f32());
         let mut lifted = vec![0.0f32; c_n * v_n];
         let mut fov = vec![0u32; v_n];
-        for v in 0..v_n {
-            let voxel = [v / (gy * gz), (v / gz) % gy, v % gz];
+        for (v, g) in voxels.enumerate() {
+            let voxel = [g / (gy * gz), (g / gz) % gy, g % gz];
             let mut acc = vec![0.0f32; c_n];
             let mut count = 0u32;
             for t in 0..t_n {
@@ -165,12 +147,73 @@ impl OpKernel for Lift {
                 }
             }
         }
-        vec![
-            HostTensor::f32(&[c_n, gx, gy, gz], lifted),
-            HostTensor::u32(&[gx, gy, gz], fov),
-        ]
+        (lifted, fov)
     }
 
+    /// The op's outputs from per-range parts of [`Lift::voxels`].
+    fn assemble(
+        &self,
+        c_n: usize,
+        parts: Vec<(Range<usize>, LiftPart)>,
+    ) -> Vec<HostTensor> {
+        let [gx, gy, gz] = self.grid;
+        let v_n = gx * gy * gz;
+        let (lifted, fov): (Vec<_>, Vec<_>) = parts
+            .into_iter()
+            .map(|(r, (l, f))| ((r.clone(), l), f))
+            .unzip();
+        vec![
+            HostTensor::f32(
+                &[c_n, gx, gy, gz],
+                super::fast::join_columns(c_n, v_n, &lifted),
+            ),
+            HostTensor::u32(&[gx, gy, gz], fov.concat()),
+        ]
+    }
+}
+
+impl OpKernel for Lift {
+    fn name(&self) -> &'static str {
+        "lift"
+    }
+    fn arity(&self) -> usize {
+        2
+    }
+    fn input_dtype(&self, i: usize) -> InputDtype {
+        [InputDtype::F32OrF16, InputDtype::F32][i]
+    }
+    fn infer(&self, ins: &[InputMeta]) -> Result<Vec<OutputMeta>, OpError> {
+        let ((feats, dtype), (proj, _)) = (ins[0], ins[1]);
+        if feats.len() != 4
+            || proj != [feats[0], PROJ_STRIDE]
+            || feats[0] == 0
+            || feats[0] > MAX_FRAMES
+        {
+            return op_err(format!(
+                "lift takes features [T <= {MAX_FRAMES}, C, Hf, Wf] and projections [T, {PROJ_STRIDE}], got {feats:?} and {proj:?}"
+            ));
+        }
+        let [x, y, z] = self.grid;
+        // F_lift is stored like the features.
+        Ok(vec![
+            (vec![feats[1], x, y, z], dtype),
+            (vec![x, y, z], DType::U32),
+        ])
+    }
+
+    fn cpu(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
+        let v_n = self.grid.iter().product();
+        self.assemble(
+            ins[0].shape[1],
+            vec![(0..v_n, self.voxels(ins[0], ins[1], 0..v_n))],
+        )
+    }
+    /// Voxels over the threads.
+    fn cpu_fast(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
+        let v_n = self.grid.iter().product();
+        let parts = super::fast::par_ranges(v_n, |r| self.voxels(ins[0], ins[1], r));
+        self.assemble(ins[0].shape[1], parts)
+    }
     fn launches(&self, ins: &[TensorDesc], _: &[TensorDesc], _: DeviceCaps) -> Launches {
         let [gx, gy, gz] = self.grid;
         let params = Params {

@@ -44,25 +44,14 @@ impl MaxPool2d {
         };
         Ok(vec![x[0], o(x[1])?, o(x[2])?])
     }
-}
 
-impl OpKernel for MaxPool2d {
-    fn name(&self) -> &'static str {
-        "maxpool2d"
-    }
-    fn input_dtype(&self, _i: usize) -> InputDtype {
-        InputDtype::F32OrF16
-    }
-    fn infer(&self, ins: &[InputMeta]) -> Result<Vec<OutputMeta>, OpError> {
-        Ok(vec![(self.out_shape(ins[0].0)?, ins[0].1)])
-    }
-    fn cpu(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
-        let x = ins[0];
+    /// The pooled channels `channels` of `x`.
+    fn channels(&self, x: &HostTensor, channels: std::ops::Range<usize>) -> Vec<f32> {
         let s = self.out_shape(&x.shape).expect("checked");
         let (h, w) = (x.shape[1], x.shape[2]);
         let xv = x.as_f32();
-        let mut y = Vec::with_capacity(s.iter().product());
-        for c in 0..s[0] {
+        let mut y = Vec::with_capacity(channels.len() * s[1] * s[2]);
+        for c in channels {
             for oy in 0..s[1] {
                 for ox in 0..s[2] {
                     let mut m = f32::NEG_INFINITY;
@@ -79,7 +68,32 @@ impl OpKernel for MaxPool2d {
                 }
             }
         }
-        vec![HostTensor::f32(&s, y)]
+        y
+    }
+}
+
+impl OpKernel for MaxPool2d {
+    fn name(&self) -> &'static str {
+        "maxpool2d"
+    }
+    fn input_dtype(&self, _i: usize) -> InputDtype {
+        InputDtype::F32OrF16
+    }
+    fn infer(&self, ins: &[InputMeta]) -> Result<Vec<OutputMeta>, OpError> {
+        Ok(vec![(self.out_shape(ins[0].0)?, ins[0].1)])
+    }
+    fn cpu(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
+        let s = self.out_shape(&ins[0].shape).expect("checked");
+        vec![HostTensor::f32(&s, self.channels(ins[0], 0..s[0]))]
+    }
+    /// Channels over the threads.
+    fn cpu_fast(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
+        let s = self.out_shape(&ins[0].shape).expect("checked");
+        let parts = super::fast::par_ranges(s[0], |r| self.channels(ins[0], r));
+        vec![HostTensor::f32(
+            &s,
+            parts.into_iter().flat_map(|(_, v)| v).collect(),
+        )]
     }
     fn launches(&self, ins: &[TensorDesc], outs: &[TensorDesc], _: DeviceCaps) -> Launches {
         let (x, y) = (&ins[0].shape, &outs[0].shape);
@@ -135,6 +149,22 @@ impl MaxAxis {
         s.remove(axis);
         Ok(s)
     }
+
+    /// The maxima of outer rows `outer` of `x`.
+    fn rows(&self, x: &HostTensor, outer: std::ops::Range<usize>) -> Vec<f32> {
+        let (_, n, inner) = around(&x.shape, self.axis);
+        let xv = x.as_f32();
+        let mut y = vec![f32::NEG_INFINITY; outer.len() * inner];
+        for (i, o) in outer.enumerate() {
+            for k in 0..n {
+                let row = &xv[(o * n + k) * inner..(o * n + k + 1) * inner];
+                for (m, &v) in y[i * inner..(i + 1) * inner].iter_mut().zip(row) {
+                    *m = m.max(v);
+                }
+            }
+        }
+        y
+    }
 }
 
 impl OpKernel for MaxAxis {
@@ -148,20 +178,19 @@ impl OpKernel for MaxAxis {
         Ok(vec![(self.out_shape(ins[0].0)?, ins[0].1)])
     }
     fn cpu(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
-        let x = ins[0];
-        let s = self.out_shape(&x.shape).expect("checked");
-        let (outer, n, inner) = around(&x.shape, self.axis);
-        let xv = x.as_f32();
-        let mut y = vec![f32::NEG_INFINITY; outer * inner];
-        for o in 0..outer {
-            for k in 0..n {
-                let row = &xv[(o * n + k) * inner..(o * n + k + 1) * inner];
-                for (m, &v) in y[o * inner..(o + 1) * inner].iter_mut().zip(row) {
-                    *m = m.max(v);
-                }
-            }
-        }
-        vec![HostTensor::f32(&s, y)]
+        let s = self.out_shape(&ins[0].shape).expect("checked");
+        let (outer, _, _) = around(&ins[0].shape, self.axis);
+        vec![HostTensor::f32(&s, self.rows(ins[0], 0..outer))]
+    }
+    /// Outer rows over the threads.
+    fn cpu_fast(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
+        let s = self.out_shape(&ins[0].shape).expect("checked");
+        let (outer, _, _) = around(&ins[0].shape, self.axis);
+        let parts = super::fast::par_ranges(outer, |r| self.rows(ins[0], r));
+        vec![HostTensor::f32(
+            &s,
+            parts.into_iter().flat_map(|(_, v)| v).collect(),
+        )]
     }
     fn launches(&self, ins: &[TensorDesc], _: &[TensorDesc], _: DeviceCaps) -> Launches {
         let (outer, n, inner) = around(&ins[0].shape, self.axis);

@@ -2,6 +2,8 @@
 //! `F_tpv = w0 F_XY[:, x, y] + w1 F_YZ[:, y, z] + w2 F_ZX[:, x, z]`,
 //! `F_fused = F_voxel + F_tpv`, `M_sim = cos(F_voxel, F_tpv)` (or the dot product).
 
+use std::ops::Range;
+
 use bytemuck::{Pod, Zeroable};
 
 use super::contract::{InputDtype, InputMeta, Launches, OpKernel, OutputMeta};
@@ -23,6 +25,70 @@ struct Params {
     /// F_voxel's `[C, X, Y, Z]`.
     shape: [u32; 4],
     cosine: u32,
+}
+
+/// F_tpv and F_fused `[C, voxels.len()]` and M_sim of the voxels `voxels`.
+type Part = (Vec<f32>, Vec<f32>, Vec<f32>);
+
+impl TpvFuse {
+    fn voxels(&self, ins: &[&HostTensor], voxels: Range<usize>) -> Part {
+        let fv = &ins[4].shape;
+        let (c_n, x_n, y_n, z_n) = (fv[0], fv[1], fv[2], fv[3]);
+        let v_n = x_n * y_n * z_n;
+        let (w, xy, yz, zx, vox) = (
+            ins[0].as_f32(),
+            ins[1].as_f32(),
+            ins[2].as_f32(),
+            ins[3].as_f32(),
+            ins[4].as_f32(),
+        );
+        let n = voxels.len();
+        let mut tpv = vec![0.0f32; c_n * n];
+        let mut fused = vec![0.0f32; c_n * n];
+        let mut sim = vec![0.0f32; n];
+        let (mut dot, mut na, mut nb) = (vec![0.0f32; n], vec![0.0f32; n], vec![0.0f32; n]);
+        // Channel by channel over the voxels (each voxel's sums keep the channel order).
+        for c in 0..c_n {
+            for (i, v) in voxels.clone().enumerate() {
+                let (x, y, z) = (v / (y_n * z_n), (v / z_n) % y_n, v % z_n);
+                let t = w[v] * xy[(c * x_n + x) * y_n + y]
+                    + w[v_n + v] * yz[(c * y_n + y) * z_n + z]
+                    + w[2 * v_n + v] * zx[(c * x_n + x) * z_n + z];
+                let a = vox[c * v_n + v];
+                tpv[c * n + i] = t;
+                fused[c * n + i] = a + t;
+                dot[i] += a * t;
+                na[i] += a * a;
+                nb[i] += t * t;
+            }
+        }
+        for i in 0..n {
+            sim[i] = if self.cosine {
+                dot[i] / (na[i].sqrt() * nb[i].sqrt()).max(1e-8)
+            } else {
+                dot[i]
+            };
+        }
+        (tpv, fused, sim)
+    }
+
+    /// The op's outputs from per-range parts of [`TpvFuse::voxels`].
+    fn assemble(&self, ins: &[&HostTensor], parts: Vec<(Range<usize>, Part)>) -> Vec<HostTensor> {
+        let fv = &ins[4].shape;
+        let (c_n, v_n) = (fv[0], fv[1] * fv[2] * fv[3]);
+        let (mut tpv, mut fused, mut sim) = (Vec::new(), Vec::new(), Vec::new());
+        for (r, (t, f, s)) in parts {
+            tpv.push((r.clone(), t));
+            fused.push((r, f));
+            sim.extend(s);
+        }
+        let shape = [c_n, fv[1], fv[2], fv[3]];
+        vec![
+            HostTensor::f32(&shape, super::fast::join_columns(c_n, v_n, &tpv)),
+            HostTensor::f32(&shape, super::fast::join_columns(c_n, v_n, &fused)),
+            HostTensor::f32(&fv[1..], sim),
+        ]
+    }
 }
 
 impl OpKernel for TpvFuse {
@@ -62,47 +128,15 @@ impl OpKernel for TpvFuse {
     }
 
     fn cpu(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
-        let fv = &ins[4].shape;
-        let (c_n, x_n, y_n, z_n) = (fv[0], fv[1], fv[2], fv[3]);
-        let v_n = x_n * y_n * z_n;
-        let (w, xy, yz, zx, vox) = (
-            ins[0].as_f32(),
-            ins[1].as_f32(),
-            ins[2].as_f32(),
-            ins[3].as_f32(),
-            ins[4].as_f32(),
-        );
-        let mut tpv = vec![0.0f32; c_n * v_n];
-        let mut fused = vec![0.0f32; c_n * v_n];
-        let mut sim = vec![0.0f32; v_n];
-        for v in 0..v_n {
-            let (x, y, z) = (v / (y_n * z_n), (v / z_n) % y_n, v % z_n);
-            let (mut dot, mut na, mut nb) = (0.0f32, 0.0f32, 0.0f32);
-            for c in 0..c_n {
-                let t = w[v] * xy[(c * x_n + x) * y_n + y]
-                    + w[v_n + v] * yz[(c * y_n + y) * z_n + z]
-                    + w[2 * v_n + v] * zx[(c * x_n + x) * z_n + z];
-                let a = vox[c * v_n + v];
-                tpv[c * v_n + v] = t;
-                fused[c * v_n + v] = a + t;
-                dot += a * t;
-                na += a * a;
-                nb += t * t;
-            }
-            sim[v] = if self.cosine {
-                dot / (na.sqrt() * nb.sqrt()).max(1e-8)
-            } else {
-                dot
-            };
-        }
-        let shape = [c_n, x_n, y_n, z_n];
-        vec![
-            HostTensor::f32(&shape, tpv),
-            HostTensor::f32(&shape, fused),
-            HostTensor::f32(&[x_n, y_n, z_n], sim),
-        ]
+        let v_n = ins[4].shape[1..].iter().product();
+        self.assemble(ins, vec![(0..v_n, self.voxels(ins, 0..v_n))])
     }
-
+    /// Voxels over the threads.
+    fn cpu_fast(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
+        let v_n = ins[4].shape[1..].iter().product();
+        let parts = super::fast::par_ranges(v_n, |r| self.voxels(ins, r));
+        self.assemble(ins, parts)
+    }
     fn launches(&self, ins: &[TensorDesc], _: &[TensorDesc], _: DeviceCaps) -> Launches {
         let params = Params {
             shape: ins[4].dims(),

@@ -57,13 +57,14 @@ pub fn blend(at: impl Fn(usize, usize, usize) -> f32, x: Taps, y: Taps, z: Taps)
     lerp(lerp(v00, v01, ly), lerp(v10, v11, ly), lx)
 }
 
-fn trilinear_cpu(x: &HostTensor, u: usize) -> HostTensor {
+/// The upsampled channels `channels` of `x`, `[channels.len(), X u, Y u, Z u]`.
+fn trilinear_cpu(x: &HostTensor, u: usize, channels: std::ops::Range<usize>) -> Vec<f32> {
     let s = out_shape(&x.shape, u).expect("checked");
-    let (c, nx, ny, nz) = (x.shape[0], x.shape[1], x.shape[2], x.shape[3]);
+    let (nx, ny, nz) = (x.shape[1], x.shape[2], x.shape[3]);
     let xv = x.as_f32();
-    let mut y = Vec::with_capacity(s.iter().product());
+    let mut y = Vec::with_capacity(channels.len() * s[1..].iter().product::<usize>());
     let at = |ch: usize, i: usize, j: usize, k: usize| xv[((ch * nx + i) * ny + j) * nz + k];
-    for ch in 0..c {
+    for ch in channels {
         for a in 0..s[1] {
             let tx = source(a, u, nx);
             for b in 0..s[2] {
@@ -75,7 +76,7 @@ fn trilinear_cpu(x: &HostTensor, u: usize) -> HostTensor {
             }
         }
     }
-    HostTensor::f32(&s, y)
+    y
 }
 
 impl OpKernel for Upsample3d {
@@ -89,7 +90,20 @@ impl OpKernel for Upsample3d {
         Ok(vec![(out_shape(ins[0].0, self.factor)?, ins[0].1)])
     }
     fn cpu(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
-        vec![trilinear_cpu(ins[0], self.factor)]
+        let s = out_shape(&ins[0].shape, self.factor).expect("checked");
+        vec![HostTensor::f32(
+            &s,
+            trilinear_cpu(ins[0], self.factor, 0..s[0]),
+        )]
+    }
+    /// Channels over the threads.
+    fn cpu_fast(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
+        let s = out_shape(&ins[0].shape, self.factor).expect("checked");
+        let parts = super::fast::par_ranges(s[0], |r| trilinear_cpu(ins[0], self.factor, r));
+        vec![HostTensor::f32(
+            &s,
+            parts.into_iter().flat_map(|(_, v)| v).collect(),
+        )]
     }
     fn launches(&self, ins: &[TensorDesc], outs: &[TensorDesc], _: DeviceCaps) -> Launches {
         let params = Params {

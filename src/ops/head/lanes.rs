@@ -5,6 +5,9 @@
 //! projection are loops over lanes the compiler vectorises, each Gaussian's rotation is
 //! computed once instead of once per voxel, and the SH basis lives on the stack.
 
+// Lane loops index several arrays by the lane on purpose (the vectorised form).
+#![allow(clippy::needless_range_loop)]
+
 use super::{splat_rotated, HeadSplat, PlaneOut};
 use crate::ops::gaussian::GAUSSIAN_LEN;
 use crate::ops::sh::rotation;
