@@ -27,3 +27,35 @@ fn head_with_1024_gaussians_in_one_tile_equals_the_reference() {
     );
     assert_eq!(lab, 0, "labels differ");
 }
+
+/// The head at upsample factors 1 to 4 (the configs use 2 and 4): the trilinear taps,
+/// the tile binning and the Gaussians must be the reference's at each.
+#[test]
+fn head_equals_the_reference_at_every_upsample_factor() {
+    for (u, c, k) in [(4, 5, 40), (3, 7, 30), (2, 16, 60), (1, 3, 20)] {
+        let (op, ins) = common::head_case_upsampled(c, k, [4.0, 3.0, 2.0], u);
+        let (got, want) = common::run_node_outputs(common::ctx(), op, &ins, 4);
+        let lab = got[0]
+            .as_u32()
+            .iter()
+            .zip(want[0].as_u32())
+            .filter(|(a, b)| a != b)
+            .count();
+        let ev = got[2].max_abs_diff(&want[2]);
+        let eg = got[3].max_abs_diff(&want[3]);
+        let touched = want[3].as_f32().iter().filter(|v| **v != 0.0).count();
+        println!(
+            "u={u} C={c} K={k}: labels differ {lab}, V_voxel err {ev:e}, V_gauss err {eg:e}, {touched} V_gauss values non-zero"
+        );
+        assert!(touched > 0, "u={u}: the Gaussians must reach some voxels");
+        assert_eq!(lab, 0, "u={u}: labels differ");
+        assert!(
+            ev <= 1e-5 * want[2].max_abs().max(1.0),
+            "u={u}: V_voxel error {ev}"
+        );
+        assert!(
+            eg <= 1e-5 * want[3].max_abs().max(1.0),
+            "u={u}: V_gauss error {eg}"
+        );
+    }
+}

@@ -151,11 +151,7 @@ impl Lift {
     }
 
     /// The op's outputs from per-range parts of [`Lift::voxels`].
-    fn assemble(
-        &self,
-        c_n: usize,
-        parts: Vec<(Range<usize>, LiftPart)>,
-    ) -> Vec<HostTensor> {
+    fn assemble(&self, c_n: usize, parts: Vec<(Range<usize>, LiftPart)>) -> Vec<HostTensor> {
         let [gx, gy, gz] = self.grid;
         let v_n = gx * gy * gz;
         let (lifted, fov): (Vec<_>, Vec<_>) = parts

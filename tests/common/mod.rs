@@ -172,6 +172,16 @@ pub fn run_node_outputs(
 /// `[c, 9, 7, 4]` feature grid with `k` random Gaussians whose means lie within
 /// `spread` voxels of (4.5, 3.5, 2.0); returns the op and its inputs.
 pub fn head_case(c: usize, k: usize, spread: [f32; 3]) -> (Op, Vec<HostTensor>) {
+    head_case_upsampled(c, k, spread, 2)
+}
+
+/// [`head_case`] with upsampling factor `upsample`.
+pub fn head_case_upsampled(
+    c: usize,
+    k: usize,
+    spread: [f32; 3],
+    upsample: usize,
+) -> (Op, Vec<HostTensor>) {
     use sphere::ops::head::HeadSplat;
     use sphere::selfcheck::{random_tensor, random_values};
     let n = 20;
@@ -193,7 +203,7 @@ pub fn head_case(c: usize, k: usize, spread: [f32; 3]) -> (Op, Vec<HostTensor>) 
     let gauss = HostTensor::f32(&[k, 11], g);
     let f_exp = random_tensor(&[k, n * 4], 14);
     let head = HeadSplat {
-        upsample: 2,
+        upsample,
         sh_degree: 1,
         classes: n,
         norm_weight: random_values(c, 15),
