@@ -27,11 +27,13 @@ struct Params {
     cosine: u32,
 }
 
-/// F_tpv and F_fused `[C, voxels.len()]` and M_sim of the voxels `voxels`.
+/// F_tpv and F_fused `[C, n]` and M_sim of a range of n voxels.
 type Part = (Vec<f32>, Vec<f32>, Vec<f32>);
 
 impl TpvFuse {
-    fn voxels(&self, ins: &[&HostTensor], voxels: Range<usize>) -> Part {
+    /// The voxels of x-planes `xs`: channel by channel, rows along z (each voxel's
+    /// sums keep the channel order of the per-voxel definition).
+    fn voxels(&self, ins: &[&HostTensor], xs: Range<usize>) -> Part {
         let fv = &ins[4].shape;
         let (c_n, x_n, y_n, z_n) = (fv[0], fv[1], fv[2], fv[3]);
         let v_n = x_n * y_n * z_n;
@@ -42,34 +44,54 @@ impl TpvFuse {
             ins[3].as_f32(),
             ins[4].as_f32(),
         );
-        let n = voxels.len();
+        let v0 = xs.start * y_n * z_n;
+        let n = xs.len() * y_n * z_n;
         let mut tpv = vec![0.0f32; c_n * n];
         let mut fused = vec![0.0f32; c_n * n];
-        let mut sim = vec![0.0f32; n];
         let (mut dot, mut na, mut nb) = (vec![0.0f32; n], vec![0.0f32; n], vec![0.0f32; n]);
-        // Channel by channel over the voxels (each voxel's sums keep the channel order).
         for c in 0..c_n {
-            for (i, v) in voxels.clone().enumerate() {
-                let (x, y, z) = (v / (y_n * z_n), (v / z_n) % y_n, v % z_n);
-                let t = w[v] * xy[(c * x_n + x) * y_n + y]
-                    + w[v_n + v] * yz[(c * y_n + y) * z_n + z]
-                    + w[2 * v_n + v] * zx[(c * x_n + x) * z_n + z];
-                let a = vox[c * v_n + v];
-                tpv[c * n + i] = t;
-                fused[c * n + i] = a + t;
-                dot[i] += a * t;
-                na[i] += a * a;
-                nb[i] += t * t;
+            for x in xs.clone() {
+                let zx_row = &zx[(c * x_n + x) * z_n..][..z_n];
+                for y in 0..y_n {
+                    let v = (x * y_n + y) * z_n;
+                    let i = v - v0;
+                    let (w0, w1, w2) = (
+                        &w[v..v + z_n],
+                        &w[v_n + v..v_n + v + z_n],
+                        &w[2 * v_n + v..2 * v_n + v + z_n],
+                    );
+                    let p = xy[(c * x_n + x) * y_n + y];
+                    let yz_row = &yz[(c * y_n + y) * z_n..][..z_n];
+                    let a_row = &vox[c * v_n + v..c * v_n + v + z_n];
+                    for z in 0..z_n {
+                        let t = w0[z] * p + w1[z] * yz_row[z] + w2[z] * zx_row[z];
+                        let a = a_row[z];
+                        let k = i + z;
+                        tpv[c * n + k] = t;
+                        fused[c * n + k] = a + t;
+                        dot[k] += a * t;
+                        na[k] += a * a;
+                        nb[k] += t * t;
+                    }
+                }
             }
         }
-        for i in 0..n {
-            sim[i] = if self.cosine {
-                dot[i] / (na[i].sqrt() * nb[i].sqrt()).max(1e-8)
-            } else {
-                dot[i]
-            };
-        }
+        let sim = (0..n)
+            .map(|i| {
+                if self.cosine {
+                    dot[i] / (na[i].sqrt() * nb[i].sqrt()).max(1e-8)
+                } else {
+                    dot[i]
+                }
+            })
+            .collect();
         (tpv, fused, sim)
+    }
+
+    /// The voxels of x-planes `xs`.
+    fn span(&self, ins: &[&HostTensor], xs: Range<usize>) -> Range<usize> {
+        let plane = ins[4].shape[2] * ins[4].shape[3];
+        xs.start * plane..xs.end * plane
     }
 
     /// The op's outputs from per-range parts of [`TpvFuse::voxels`].
@@ -128,13 +150,17 @@ impl OpKernel for TpvFuse {
     }
 
     fn cpu(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
-        let v_n = ins[4].shape[1..].iter().product();
-        self.assemble(ins, vec![(0..v_n, self.voxels(ins, 0..v_n))])
+        let x_n = ins[4].shape[1];
+        let part = self.voxels(ins, 0..x_n);
+        self.assemble(ins, vec![(self.span(ins, 0..x_n), part)])
     }
-    /// Voxels over the threads.
+    /// x-planes over the threads.
     fn cpu_fast(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
-        let v_n = ins[4].shape[1..].iter().product();
-        let parts = super::fast::par_ranges(v_n, |r| self.voxels(ins, r));
+        let parts = super::fast::par_ranges(ins[4].shape[1], |xs| self.voxels(ins, xs));
+        let parts = parts
+            .into_iter()
+            .map(|(xs, p)| (self.span(ins, xs), p))
+            .collect();
         self.assemble(ins, parts)
     }
     fn launches(&self, ins: &[TensorDesc], _: &[TensorDesc], _: DeviceCaps) -> Launches {

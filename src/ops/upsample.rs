@@ -63,15 +63,22 @@ fn trilinear_cpu(x: &HostTensor, u: usize, channels: std::ops::Range<usize>) -> 
     let (nx, ny, nz) = (x.shape[1], x.shape[2], x.shape[3]);
     let xv = x.as_f32();
     let mut y = Vec::with_capacity(channels.len() * s[1..].iter().product::<usize>());
-    let at = |ch: usize, i: usize, j: usize, k: usize| xv[((ch * nx + i) * ny + j) * nz + k];
     for ch in channels {
         for a in 0..s[1] {
-            let tx = source(a, u, nx);
+            let (x0, x1, lx) = source(a, u, nx);
             for b in 0..s[2] {
-                let ty = source(b, u, ny);
+                let (y0, y1, ly) = source(b, u, ny);
+                // The four source rows along z, then `blend`'s lerps (z, y, x).
+                let row = |i: usize, j: usize| &xv[((ch * nx + i) * ny + j) * nz..][..nz];
+                let (r00, r01, r10, r11) = (row(x0, y0), row(x0, y1), row(x1, y0), row(x1, y1));
+                let lerp = |p: f32, q: f32, l: f32| p * (1.0 - l) + q * l;
                 for d in 0..s[3] {
-                    let tz = source(d, u, nz);
-                    y.push(blend(|i, j, k| at(ch, i, j, k), tx, ty, tz));
+                    let (z0, z1, lz) = source(d, u, nz);
+                    let v00 = lerp(r00[z0], r00[z1], lz);
+                    let v01 = lerp(r01[z0], r01[z1], lz);
+                    let v10 = lerp(r10[z0], r10[z1], lz);
+                    let v11 = lerp(r11[z0], r11[z1], lz);
+                    y.push(lerp(lerp(v00, v01, ly), lerp(v10, v11, ly), lx));
                 }
             }
         }
