@@ -166,7 +166,19 @@ fn main(th: Thread) {
     var best_v = 0.0;
     for (var n = 0u; n < NC; n++) {
         var s = 0.0;
-        for (var c = 0u; c < CH; c++) { s += lin_w(n * CH + c) * h[c]; }
+        if (CH % 4u == 0u) {
+            // Four weights per uniform vec4 (lin_w starts the array, rows of CH floats),
+            // added in channel order as below.
+            for (var c = 0u; c < CH; c += 4u) {
+                let w = hw[(n * CH + c) / 4u];
+                s += w.x * h[c];
+                s += w.y * h[c + 1u];
+                s += w.z * h[c + 2u];
+                s += w.w * h[c + 3u];
+            }
+        } else {
+            for (var c = 0u; c < CH; c++) { s += lin_w(n * CH + c) * h[c]; }
+        }
         let logit = s + lin_b(n);
         if (params.keep_logits != 0u) {
             v_voxel[n * nv + idx] = logit;
