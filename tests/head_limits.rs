@@ -4,6 +4,16 @@
 //! Gaussians must stay correct there, so the result must equal the CPU reference.
 mod common;
 
+/// Voxels whose label (output 0) differs between the GPU run and the reference.
+fn differing_labels(got: &[sphere::HostTensor], want: &[sphere::HostTensor]) -> usize {
+    got[0]
+        .as_u32()
+        .iter()
+        .zip(want[0].as_u32())
+        .filter(|(a, b)| a != b)
+        .count()
+}
+
 #[test]
 fn head_with_1024_gaussians_in_one_tile_equals_the_reference() {
     let (c, k) = (128, 1024);
@@ -11,12 +21,7 @@ fn head_with_1024_gaussians_in_one_tile_equals_the_reference() {
     let (op, ins) = common::head_case(c, k, [0.5; 3]);
     let (got, want) = common::run_node_outputs(common::ctx(), op, &ins, 4);
     let err = got[3].max_abs_diff(&want[3]);
-    let lab = got[0]
-        .as_u32()
-        .iter()
-        .zip(want[0].as_u32())
-        .filter(|(a, b)| a != b)
-        .count();
+    let lab = differing_labels(&got, &want);
     println!(
         "C={c} K={k}: V_gauss max abs err {err:e} (max {}), labels differ {lab}",
         want[3].max_abs()
@@ -35,12 +40,7 @@ fn head_equals_the_reference_at_every_upsample_factor() {
     for (u, c, k) in [(4, 5, 40), (3, 7, 30), (2, 16, 60), (1, 3, 20)] {
         let (op, ins) = common::head_case_upsampled(c, k, [4.0, 3.0, 2.0], u);
         let (got, want) = common::run_node_outputs(common::ctx(), op, &ins, 4);
-        let lab = got[0]
-            .as_u32()
-            .iter()
-            .zip(want[0].as_u32())
-            .filter(|(a, b)| a != b)
-            .count();
+        let lab = differing_labels(&got, &want);
         let ev = got[2].max_abs_diff(&want[2]);
         let eg = got[3].max_abs_diff(&want[3]);
         let touched = want[3].as_f32().iter().filter(|v| **v != 0.0).count();

@@ -45,6 +45,12 @@ pub fn par_ranges<T: Send>(
     })
 }
 
+/// `f(0..n)` computed in one contiguous part per thread and concatenated (for ops
+/// whose output is the concatenation of its parts, e.g. channel ranges).
+pub fn par_concat(n: usize, f: impl Fn(Range<usize>) -> Vec<f32> + Sync) -> Vec<f32> {
+    par_ranges(n, f).into_iter().flat_map(|(_, v)| v).collect()
+}
+
 /// `[rows, n]` values from per-range parts `[rows, range.len()]` (rows outermost in each).
 pub fn join_columns(rows: usize, n: usize, parts: &[(Range<usize>, Vec<f32>)]) -> Vec<f32> {
     let mut out = vec![0.0f32; rows * n];

@@ -78,6 +78,40 @@ struct PlaneOut {
     v_gauss: Vec<f32>,
 }
 
+impl PlaneOut {
+    /// A plane of `plane` voxels and `classes` logits each, the logits only if `keep`
+    /// (they are outputs only then).
+    fn new(plane: usize, classes: usize, keep: bool) -> Self {
+        let logits = if keep { classes * plane } else { 0 };
+        Self {
+            labels: vec![0u32; plane],
+            v_voxel: vec![0.0f32; logits],
+            v_gauss: vec![0.0f32; logits],
+        }
+    }
+
+    /// Voxel `idx`'s results from its V_gauss `gsum[N]` and V_voxel `logit(n)`: the
+    /// label is the first maximum of V_voxel + V_gauss; the logits are kept if `keep`.
+    fn put(&mut self, idx: usize, keep: bool, gsum: &[f32], mut logit: impl FnMut(usize) -> f32) {
+        let plane = self.labels.len();
+        let mut best = 0;
+        let mut best_v = f32::NEG_INFINITY;
+        for (n, &gn) in gsum.iter().enumerate() {
+            let v = logit(n);
+            if keep {
+                self.v_voxel[n * plane + idx] = v;
+                self.v_gauss[n * plane + idx] = gn;
+            }
+            let total = v + gn;
+            if n == 0 || total > best_v {
+                best = n;
+                best_v = total;
+            }
+        }
+        self.labels[idx] = best as u32;
+    }
+}
+
 fn tiles(out: [usize; 3]) -> [usize; 3] {
     [
         out[0].div_ceil(TILE),
@@ -102,7 +136,7 @@ impl HeadSplat {
         g: &HostTensor,
         e: &HostTensor,
         threads: usize,
-        filter: bool,
+        fast: bool,
     ) -> Vec<HostTensor> {
         let (x_n, y_n, z_n) = (f.shape[1], f.shape[2], f.shape[3]);
         let u = self.upsample;
@@ -111,7 +145,7 @@ impl HeadSplat {
         let (v_n, plane) = (xo * yo * zo, yo * zo);
         let gv = g.as_f32();
         // The fast path's per-Gaussian rotations (the reference recomputes them).
-        let rot = if filter {
+        let rot = if fast {
             lanes::rotations(g)
         } else {
             Vec::new()
@@ -128,10 +162,10 @@ impl HeadSplat {
                         let list: Vec<usize> = (0..k_n)
                             .filter(|&k| {
                                 let p = &gv[k * GAUSSIAN_LEN..(k + 1) * GAUSSIAN_LEN];
-                                !filter || (cx - p[0]).abs() <= 3.0 * p[3].max(p[4]).max(p[5])
+                                !fast || (cx - p[0]).abs() <= 3.0 * p[3].max(p[4]).max(p[5])
                             })
                             .collect();
-                        *slot = Some(if filter {
+                        *slot = Some(if fast {
                             lanes::plane(self, [f, g, e], a, &list, rot)
                         } else {
                             self.plane(f, g, e, a, &list)
@@ -181,12 +215,7 @@ impl HeadSplat {
         let (plane, keep) = (yo * zo, self.keep_logits);
         let (fv, gv, ev) = (f.as_f32(), g.as_f32(), e.as_f32());
         let at = |c: usize, i: usize, j: usize, k: usize| fv[((c * x_n + i) * y_n + j) * z_n + k];
-        let mut out = PlaneOut {
-            labels: vec![0u32; plane],
-            // The logits only when they are outputs.
-            v_voxel: vec![0.0f32; if keep { n_n * plane } else { 0 }],
-            v_gauss: vec![0.0f32; if keep { n_n * plane } else { 0 }],
-        };
+        let mut out = PlaneOut::new(plane, n_n, keep);
         let mut feat = vec![0.0f32; c_n];
         let tx = source(a, u, x_n);
         let mut gsum = vec![0.0f32; n_n];
@@ -232,26 +261,14 @@ impl HeadSplat {
                         );
                     }
                 }
-                let mut best = 0;
-                let mut best_v = f32::NEG_INFINITY;
-                for (n, &gn) in gsum.iter().enumerate() {
+                out.put(idx, keep, &gsum, |n| {
                     let w = &self.linear_weight[n * c_n..(n + 1) * c_n];
                     let mut s = 0.0f32;
                     for (wc, fc) in w.iter().zip(&feat) {
                         s += wc * fc;
                     }
-                    let logit = s + self.linear_bias[n];
-                    if keep {
-                        out.v_voxel[n * plane + idx] = logit;
-                        out.v_gauss[n * plane + idx] = gn;
-                    }
-                    let total = logit + gn;
-                    if n == 0 || total > best_v {
-                        best = n;
-                        best_v = total;
-                    }
-                }
-                out.labels[idx] = best as u32;
+                    s + self.linear_bias[n]
+                });
             }
         }
         out

@@ -96,12 +96,7 @@ type LiftPart = (Vec<f32>, Vec<u32>);
 
 impl Lift {
     /// F_lift `[C, voxels.len()]` and the FOV mask of the voxels `voxels`.
-    fn voxels(
-        &self,
-        feats: &HostTensor,
-        proj: &HostTensor,
-        voxels: Range<usize>,
-    ) -> (Vec<f32>, Vec<u32>) {
+    fn voxels(&self, feats: &HostTensor, proj: &HostTensor, voxels: Range<usize>) -> LiftPart {
         let (t_n, c_n, hf, wf) = (
             feats.shape[0],
             feats.shape[1],
@@ -113,9 +108,10 @@ impl Lift {
         let (f, pm) = (feats.as_f32(), proj.as_f32());
         let mut lifted = vec![0.0f32; c_n * v_n];
         let mut fov = vec![0u32; v_n];
+        let mut acc = vec![0.0f32; c_n];
         for (v, g) in voxels.enumerate() {
             let voxel = [g / (gy * gz), (g / gz) % gy, g % gz];
-            let mut acc = vec![0.0f32; c_n];
+            acc.fill(0.0);
             let mut count = 0u32;
             for t in 0..t_n {
                 let Some(taps) = taps(

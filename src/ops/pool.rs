@@ -89,11 +89,8 @@ impl OpKernel for MaxPool2d {
     /// Channels over the threads.
     fn cpu_fast(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
         let s = self.out_shape(&ins[0].shape).expect("checked");
-        let parts = super::fast::par_ranges(s[0], |r| self.channels(ins[0], r));
-        vec![HostTensor::f32(
-            &s,
-            parts.into_iter().flat_map(|(_, v)| v).collect(),
-        )]
+        let y = super::fast::par_concat(s[0], |r| self.channels(ins[0], r));
+        vec![HostTensor::f32(&s, y)]
     }
     fn launches(&self, ins: &[TensorDesc], outs: &[TensorDesc], _: DeviceCaps) -> Launches {
         let (x, y) = (&ins[0].shape, &outs[0].shape);
@@ -186,11 +183,8 @@ impl OpKernel for MaxAxis {
     fn cpu_fast(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
         let s = self.out_shape(&ins[0].shape).expect("checked");
         let (outer, _, _) = around(&ins[0].shape, self.axis);
-        let parts = super::fast::par_ranges(outer, |r| self.rows(ins[0], r));
-        vec![HostTensor::f32(
-            &s,
-            parts.into_iter().flat_map(|(_, v)| v).collect(),
-        )]
+        let y = super::fast::par_concat(outer, |r| self.rows(ins[0], r));
+        vec![HostTensor::f32(&s, y)]
     }
     fn launches(&self, ins: &[TensorDesc], _: &[TensorDesc], _: DeviceCaps) -> Launches {
         let (outer, n, inner) = around(&ins[0].shape, self.axis);

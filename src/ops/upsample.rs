@@ -106,11 +106,8 @@ impl OpKernel for Upsample3d {
     /// Channels over the threads.
     fn cpu_fast(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
         let s = out_shape(&ins[0].shape, self.factor).expect("checked");
-        let parts = super::fast::par_ranges(s[0], |r| trilinear_cpu(ins[0], self.factor, r));
-        vec![HostTensor::f32(
-            &s,
-            parts.into_iter().flat_map(|(_, v)| v).collect(),
-        )]
+        let y = super::fast::par_concat(s[0], |r| trilinear_cpu(ins[0], self.factor, r));
+        vec![HostTensor::f32(&s, y)]
     }
     fn launches(&self, ins: &[TensorDesc], outs: &[TensorDesc], _: DeviceCaps) -> Launches {
         let params = Params {

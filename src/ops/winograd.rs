@@ -104,69 +104,36 @@ const F4_AT: [f32; 24] = [
     0.0, 1.0, -1.0, 8.0, -8.0, 1.0,
 ];
 
+const fn mat(rows: usize, cols: usize, v: &'static [f32]) -> Mat {
+    Mat { rows, cols, v }
+}
+
+const IDENTITY: Mat = mat(1, 1, &ONE);
+
 impl Axis {
     pub fn alpha(self) -> usize {
         self.m + self.r - 1
     }
+    /// The input transform Bᵀ (α x α), the filter transform G (α x r) and the output
+    /// transform Aᵀ (m x α); the identity for a 1-tap axis.
+    fn transforms(self) -> [Mat; 3] {
+        match (self.m, self.r) {
+            (2, 3) => [mat(4, 4, &F2_BT), mat(4, 3, &F2_G), mat(2, 4, &F2_AT)],
+            (4, 3) => [mat(6, 6, &F4_BT), mat(6, 3, &F4_G), mat(4, 6, &F4_AT)],
+            _ => [IDENTITY; 3],
+        }
+    }
     /// Input transform Bᵀ, α x α.
     pub fn bt(self) -> Mat {
-        match (self.m, self.r) {
-            (2, 3) => Mat {
-                rows: 4,
-                cols: 4,
-                v: &F2_BT,
-            },
-            (4, 3) => Mat {
-                rows: 6,
-                cols: 6,
-                v: &F4_BT,
-            },
-            _ => Mat {
-                rows: 1,
-                cols: 1,
-                v: &ONE,
-            },
-        }
+        self.transforms()[0]
     }
     /// Filter transform G, α x r.
     pub fn g(self) -> Mat {
-        match (self.m, self.r) {
-            (2, 3) => Mat {
-                rows: 4,
-                cols: 3,
-                v: &F2_G,
-            },
-            (4, 3) => Mat {
-                rows: 6,
-                cols: 3,
-                v: &F4_G,
-            },
-            _ => Mat {
-                rows: 1,
-                cols: 1,
-                v: &ONE,
-            },
-        }
+        self.transforms()[1]
     }
     /// Output transform Aᵀ, m x α.
     pub fn at(self) -> Mat {
-        match (self.m, self.r) {
-            (2, 3) => Mat {
-                rows: 2,
-                cols: 4,
-                v: &F2_AT,
-            },
-            (4, 3) => Mat {
-                rows: 4,
-                cols: 6,
-                v: &F4_AT,
-            },
-            _ => Mat {
-                rows: 1,
-                cols: 1,
-                v: &ONE,
-            },
-        }
+        self.transforms()[2]
     }
 }
 
@@ -361,7 +328,6 @@ pub fn conv(
     let mut y = vec![0.0f32; g.oc * npos];
     let mut v = vec![0.0f32; n_xi * g.ic * cap];
     let mut m = vec![0.0f32; n_xi * g.oc * cap];
-    let threads = fast::threads();
     let xv = x.as_f32();
     let r = residual.map(|r| r.as_f32());
     let mut first = 0;
@@ -375,32 +341,25 @@ pub fn conv(
         let block = &all[first..last];
         let tb = block.iter().map(|r| r.rows * nt[2]).sum::<usize>();
         // Input transform, V[ξ][ic][tile].
-        let jobs = g.ic * block.len();
-        let per = jobs.div_ceil(threads);
         let v_ptr = SendPtr(v.as_mut_ptr());
-        std::thread::scope(|scope| {
-            for j0 in (0..jobs).step_by(per) {
-                let j1 = (j0 + per).min(jobs);
-                scope.spawn(move || {
-                    let mut s = Scratch::default();
-                    for j in j0..j1 {
-                        let (ic, run) = (j / block.len(), block[j % block.len()]);
-                        let lanes = run.rows * nt[2];
-                        let t = input_run(&g, &axes, nt, xv, ic, run, &mut s);
-                        for xi in 0..n_xi {
-                            let at = (xi * g.ic + ic) * tb + run.t - t0;
-                            // SAFETY: the values (ξ, ic, run) belong to this job alone
-                            // and lie inside `v`.
-                            unsafe {
-                                std::ptr::copy_nonoverlapping(
-                                    t[xi * lanes..].as_ptr(),
-                                    v_ptr.get().add(at),
-                                    lanes,
-                                );
-                            }
-                        }
+        fast::par_ranges(g.ic * block.len(), |jobs| {
+            let mut s = Scratch::default();
+            for j in jobs {
+                let (ic, run) = (j / block.len(), block[j % block.len()]);
+                let lanes = run.rows * nt[2];
+                let t = input_run(&g, &axes, nt, xv, ic, run, &mut s);
+                for xi in 0..n_xi {
+                    let at = (xi * g.ic + ic) * tb + run.t - t0;
+                    // SAFETY: the values (ξ, ic, run) belong to this job alone and lie
+                    // inside `v`.
+                    unsafe {
+                        std::ptr::copy_nonoverlapping(
+                            t[xi * lanes..].as_ptr(),
+                            v_ptr.get().add(at),
+                            lanes,
+                        );
                     }
-                });
+                }
             }
         });
         // One GEMM per transformed position (threaded inside).
@@ -416,30 +375,23 @@ pub fn conv(
             );
         }
         // Output transform and epilogue.
-        let jobs = g.oc * block.len();
-        let per = jobs.div_ceil(threads);
         let (m, y_ptr) = (&m, SendPtr(y.as_mut_ptr()));
-        std::thread::scope(|scope| {
-            for j0 in (0..jobs).step_by(per) {
-                let j1 = (j0 + per).min(jobs);
-                scope.spawn(move || {
-                    let mut s = Scratch::default();
-                    for j in j0..j1 {
-                        let (oc, run) = (j / block.len(), block[j % block.len()]);
-                        let lanes = run.rows * nt[2];
-                        let bias = op.bias.as_ref().map_or(0.0, |b| b[oc]);
-                        let src = |xi: usize| &m[(xi * g.oc + oc) * tb + run.t - t0..][..lanes];
-                        output_run(&g, &axes, nt, src, run, &mut s, |p, val| {
-                            let i = oc * npos + p;
-                            let mut val = val + bias + r.map_or(0.0, |r| r[i]);
-                            if op.relu {
-                                val = val.max(0.0);
-                            }
-                            // SAFETY: the outputs of channel `oc` in this run's tiles
-                            // belong to this job alone; `i` lies inside `y`.
-                            unsafe { *y_ptr.get().add(i) = val };
-                        });
+        fast::par_ranges(g.oc * block.len(), |jobs| {
+            let mut s = Scratch::default();
+            for j in jobs {
+                let (oc, run) = (j / block.len(), block[j % block.len()]);
+                let lanes = run.rows * nt[2];
+                let bias = op.bias.as_ref().map_or(0.0, |b| b[oc]);
+                let src = |xi: usize| &m[(xi * g.oc + oc) * tb + run.t - t0..][..lanes];
+                output_run(&g, &axes, nt, src, run, &mut s, |p, val| {
+                    let i = oc * npos + p;
+                    let mut val = val + bias + r.map_or(0.0, |r| r[i]);
+                    if op.relu {
+                        val = val.max(0.0);
                     }
+                    // SAFETY: the outputs of channel `oc` in this run's tiles belong to
+                    // this job alone; `i` lies inside `y`.
+                    unsafe { *y_ptr.get().add(i) = val };
                 });
             }
         });
@@ -453,6 +405,8 @@ pub fn conv(
 struct SendPtr(*mut f32);
 // SAFETY: used only for writes to disjoint ranges, joined before the buffer is read.
 unsafe impl Send for SendPtr {}
+// SAFETY: as above; the workers share the pointer, never the same element.
+unsafe impl Sync for SendPtr {}
 impl SendPtr {
     fn get(self) -> *mut f32 {
         self.0

@@ -39,11 +39,7 @@ pub(super) fn plane(
     let (n_n, j_n) = (head.classes, head.coeffs());
     let (plane, keep) = (yo * zo, head.keep_logits);
     let (fv, gv, ev) = (f.as_f32(), g.as_f32(), e.as_f32());
-    let mut out = PlaneOut {
-        labels: vec![0u32; plane],
-        v_voxel: vec![0.0f32; n_n * plane],
-        v_gauss: vec![0.0f32; n_n * plane],
-    };
+    let mut out = PlaneOut::new(plane, n_n, keep);
     // `Sum for f32` folds from this value (-0.0); the lanes start where it starts.
     let zero_sum: f32 = std::iter::empty::<f32>().sum();
     let tx = source(a, u, x_n);
@@ -132,21 +128,7 @@ pub(super) fn plane(
                         );
                     }
                 }
-                let mut best = 0;
-                let mut best_v = f32::NEG_INFINITY;
-                for (n, &gn) in gsum.iter().enumerate() {
-                    let logit = logits[n][l];
-                    if keep {
-                        out.v_voxel[n * plane + idx] = logit;
-                        out.v_gauss[n * plane + idx] = gn;
-                    }
-                    let total = logit + gn;
-                    if n == 0 || total > best_v {
-                        best = n;
-                        best_v = total;
-                    }
-                }
-                out.labels[idx] = best as u32;
+                out.put(idx, keep, &gsum, |n| logits[n][l]);
             }
         }
     }
