@@ -177,7 +177,9 @@ fn split_conv_matmul_linear_under_a_lowered_binding_limit() {
         1,
     )
     .relu(true)
-    .with_residual(true);
+    .with_residual(true)
+    // The direct kernels' parts (the Winograd path's: tests/winograd_gpu.rs).
+    .winograd(false);
     let conv_inputs = [
         random_tensor(&[12, 9, 8, 7], 7),
         random_tensor(&[10, 9, 8, 7], 8),

@@ -90,7 +90,9 @@ fn conv_with_f16_storage_matches_the_reference() {
             p,
         )
         .relu(i % 2 == 0)
-        .storing(DType::F16);
+        .storing(DType::F16)
+        // The direct kernels (Winograd's f16 path: tests/winograd_gpu.rs).
+        .winograd(false);
         let yshape = conv.out_shape(&xshape).unwrap();
         // f16 input and (odd cases) an f32 input; with and without a residual.
         let x_in = if i % 3 == 2 { x.clone() } else { half(&x) };
@@ -146,7 +148,8 @@ fn split_input_with_f16_output() {
         1,
     )
     .relu(true)
-    .storing(DType::F16);
+    .storing(DType::F16)
+    .winograd(false);
     let x = half(&random_tensor(&[ic, d[0], d[1], d[2]], 112));
     // 48 channels of 210 f16 values, 420 bytes each: 16 KiB bindings hold 39 channels
     // (two parts, the first in two chunks), and the scratch of 16 x 210 f32.

@@ -114,7 +114,10 @@ fn every_model_and_stereo_launch_matches_its_shader_params() {
         println!("  {shader}:{entry}");
     }
     for kernel in [
-        ("conv_tiled.wgsl", "main_k3s1"),
+        ("winograd_input.wgsl", "main"),
+        ("winograd_gemm.wgsl", "main"),
+        ("winograd_gemm4.wgsl", "main"),
+        ("winograd_output.wgsl", "main"),
         ("conv_tiled.wgsl", "main_k1"),
         ("conv.wgsl", "main"),
         ("matmul_vec4.wgsl", "main"),

@@ -15,6 +15,8 @@ pub struct CpuExecutor {
     fast: bool,
     order: Vec<usize>,
     last_use: Vec<usize>,
+    /// Values a later node or the caller reads.
+    read: Vec<bool>,
     profile: Option<Profile>,
 }
 
@@ -32,19 +34,23 @@ impl CpuExecutor {
     fn build(graph: Graph, fast: bool) -> Result<Self, GraphError> {
         let order = graph.topo_order()?;
         let mut last_use = vec![0usize; graph.values.len()];
+        let mut read = vec![false; graph.values.len()];
         for (s, &n) in order.iter().enumerate() {
             for v in &graph.nodes[n].inputs {
                 last_use[v.0] = s;
+                read[v.0] = true;
             }
         }
         for v in &graph.outputs {
             last_use[v.0] = usize::MAX;
+            read[v.0] = true;
         }
         Ok(Self {
             graph,
             fast,
             order,
             last_use,
+            read,
             profile: None,
         })
     }
@@ -86,8 +92,11 @@ impl CpuExecutor {
                 seconds,
                 flops: node.op.flops(&in_shapes, &out_shapes),
             });
+            // Outputs nothing reads (an op's scratch) are dropped at once.
             for (id, t) in node.outputs.iter().zip(outs) {
-                live.insert(*id, t);
+                if self.read[id.0] {
+                    live.insert(*id, t);
+                }
             }
             for v in &node.inputs {
                 if self.last_use[v.0] == step {

@@ -182,7 +182,7 @@ fn im2col_row(g: &super::conv::Geom, xv: &[f32], row: usize, p0: usize, dst: &mu
 /// Convolution through im2col + GEMM, same epilogue as the reference.
 pub fn conv(op: &Conv, x: &HostTensor, residual: Option<&HostTensor>) -> HostTensor {
     let g = op.geom(&x.shape).expect("shape checked by the graph");
-    if let Some(axes) = super::winograd::axes(&g).filter(|_| super::winograd::enabled()) {
+    if let Some(axes) = super::winograd::axes(&g).filter(|_| op.winograd) {
         let w = op.weight.as_f32();
         let u = op
             .winograd_weights

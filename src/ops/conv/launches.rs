@@ -174,7 +174,7 @@ impl Conv {
 
     /// The bias of output channels `ocs` (zeros without one), padded to a multiple of 4
     /// (conv.wgsl reads vec4s).
-    fn bias_bind(&self, ocs: Range<usize>) -> Bind {
+    pub(super) fn bias_bind(&self, ocs: Range<usize>) -> Bind {
         let mut bias = vec![0.0f32; ocs.len().div_ceil(4) * 4];
         if let Some(b) = &self.bias {
             bias[..ocs.len()].copy_from_slice(&b[ocs]);

@@ -34,6 +34,7 @@ use schedule::{Kernel, TILE_OC};
 
 mod launches;
 pub mod schedule;
+pub mod winograd_gpu;
 
 #[derive(Clone, Debug)]
 pub struct Conv {
@@ -48,7 +49,13 @@ pub struct Conv {
     pub residual: bool,
     /// The output's dtype: f32, or f16 (storage; the sums stay f32).
     pub out: DType,
-    /// Winograd-transformed weights of the cpu backend, made on its first run.
+    /// Whether the convolutions Winograd applies to run it (both backends; on unless
+    /// `SPHERE_NO_WINOGRAD` is set when the op is made).
+    pub winograd: bool,
+    /// The GPU Winograd path's bound on one block's transformed values
+    /// ([`winograd_gpu::BLOCK_BYTES`]).
+    pub winograd_block_bytes: usize,
+    /// Winograd-transformed weights, made on first use (by either backend).
     pub winograd_weights: super::winograd::WeightCache,
 }
 
@@ -91,6 +98,8 @@ impl Conv {
             relu: false,
             residual: false,
             out: DType::F32,
+            winograd: super::winograd::enabled(),
+            winograd_block_bytes: winograd_gpu::BLOCK_BYTES,
             winograd_weights: Default::default(),
         }
     }
@@ -105,6 +114,16 @@ impl Conv {
     }
     pub fn with_residual(mut self, on: bool) -> Self {
         self.residual = on;
+        self
+    }
+    /// Runs Winograd where it applies (`on`), or the direct kernels.
+    pub fn winograd(mut self, on: bool) -> Self {
+        self.winograd = on;
+        self
+    }
+    /// Bounds the GPU Winograd path's blocks of transformed values to `bytes`.
+    pub fn winograd_block_bytes(mut self, bytes: usize) -> Self {
+        self.winograd_block_bytes = bytes;
         self
     }
 
@@ -182,24 +201,32 @@ impl Conv {
         Ok(s)
     }
 
-    /// The f32 scratch of an f16 output: partial sums of one block of 16 channels when
-    /// its weights overflow the tiled kernel's uniform array (input-channel chunks), else
-    /// one word.
-    pub fn scratch_shape(&self, out_shape: &[usize]) -> Option<Vec<usize>> {
-        (self.out == DType::F16).then(|| {
-            let taps = self.weight.shape[2..].iter().product();
-            if schedule::overflows(self.weight.shape[1], taps) {
-                vec![TILE_OC, out_shape[1..].iter().product()]
-            } else {
-                vec![1]
-            }
-        })
+    /// The f32 scratch outputs on input shape `x`: V and M of the GPU Winograd path
+    /// ([`winograd_gpu::Plan`]); else, for an f16 output, the partial sums of one block
+    /// of 16 channels when its weights overflow the tiled kernel's uniform array
+    /// (input-channel chunks), or one word.
+    pub fn scratch_shapes(&self, x: &[usize]) -> Vec<Vec<usize>> {
+        if let Some(plan) = self.gpu_winograd(x) {
+            let g = self.geom(x).expect("a plan has a geometry");
+            return plan.scratch_shapes(&g).to_vec();
+        }
+        if self.out != DType::F16 {
+            return Vec::new();
+        }
+        let taps = self.weight.shape[2..].iter().product();
+        if schedule::overflows(self.weight.shape[1], taps) {
+            let out = self.out_shape(x).expect("shape checked by the graph");
+            vec![vec![TILE_OC, out[1..].iter().product()]]
+        } else {
+            vec![vec![1]]
+        }
     }
 
-    /// The outputs of a CPU run: `y`, and the (zero) scratch of an f16 output.
-    fn with_scratch(&self, y: HostTensor) -> Vec<HostTensor> {
+    /// The outputs of a CPU run: `y`, and the (zero) scratch outputs.
+    fn with_scratch(&self, x: &[usize], y: HostTensor) -> Vec<HostTensor> {
         let scratch = self
-            .scratch_shape(&y.shape)
+            .scratch_shapes(x)
+            .into_iter()
             .map(|s| HostTensor::zeros(&s, DType::F32));
         std::iter::once(y).chain(scratch).collect()
     }
@@ -273,7 +300,7 @@ impl OpKernel for Conv {
         InputDtype::F32OrF16
     }
 
-    /// Outputs: `y` in the conv's dtype, and for an f16 output the f32 scratch.
+    /// Outputs: `y` in the conv's dtype, then its f32 scratch ([`Conv::scratch_shapes`]).
     fn infer(&self, ins: &[InputMeta]) -> Result<Vec<OutputMeta>, OpError> {
         let s = self.out_shape(ins[0].0)?;
         if self.residual && ins[1].0 != s.as_slice() {
@@ -288,23 +315,31 @@ impl OpKernel for Conv {
                 self.out
             ));
         }
-        let scratch = self.scratch_shape(&s).map(|sc| (sc, DType::F32));
+        let scratch = self
+            .scratch_shapes(ins[0].0)
+            .into_iter()
+            .map(|sc| (sc, DType::F32));
         Ok(std::iter::once((s, self.out)).chain(scratch).collect())
     }
 
     fn cpu(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
-        self.with_scratch(self.reference(ins[0], ins.get(1).copied()))
+        let y = self.reference(ins[0], ins.get(1).copied());
+        self.with_scratch(&ins[0].shape, y)
     }
 
     /// The SIMD GEMM fast path (im2col).
     fn cpu_fast(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
-        self.with_scratch(fast::conv(self, ins[0], ins.get(1).copied()))
+        let y = fast::conv(self, ins[0], ins.get(1).copied());
+        self.with_scratch(&ins[0].shape, y)
     }
 
-    /// Launches on `x` giving `outs` (`y`, and the scratch of an f16 output).
+    /// Launches on `x` giving `outs` (`y`, then the scratch outputs).
     fn launches(&self, ins: &[TensorDesc], outs: &[TensorDesc], caps: DeviceCaps) -> Launches {
         let (x, y) = (&ins[0], &outs[0]);
         let g = self.geom(&x.shape)?;
+        if let Some(plan) = self.gpu_winograd(&x.shape) {
+            return self.winograd_launches(&g, &plan, ins, outs, caps.subgroups);
+        }
         match schedule::kernel(&g, caps, x.is_single() && y.is_single()) {
             Kernel::Tiled {
                 entry,

@@ -1,0 +1,57 @@
+//! Times one convolution node on the GPU: `cargo run --release --example conv_bench --
+//! IC OC D H W [BLOCK_MIB]` (a 3x3x3 conv, padding 1; D = 1 for a 3x3 2D conv), with
+//! Winograd on (blocks of BLOCK_MIB MiB) and off, in one process.
+use std::sync::Arc;
+use std::time::Instant;
+
+use sphere::graph::gpu::GpuExecutor;
+use sphere::ops::conv::Conv;
+use sphere::ops::Op;
+use sphere::selfcheck::{random_tensor, random_values};
+use sphere::{DType, GpuContext, GpuOptions, Graph};
+
+fn main() {
+    let a: Vec<usize> = std::env::args()
+        .skip(1)
+        .map(|s| s.parse().expect("a number"))
+        .collect();
+    let (ic, oc, d, h, w) = (a[0], a[1], a[2], a[3], a[4]);
+    let block = a.get(5).copied().unwrap_or(16);
+    let ctx = Arc::new(
+        GpuContext::new(&GpuOptions {
+            no_subgroups: std::env::var_os("NO_SUBGROUPS").is_some(),
+            ..Default::default()
+        })
+        .expect("adapter"),
+    );
+    let (wshape, xshape) = if d == 1 {
+        (vec![oc, ic, 3, 3], vec![ic, h, w])
+    } else {
+        (vec![oc, ic, 3, 3, 3], vec![ic, d, h, w])
+    };
+    let x = random_tensor(&xshape, 1);
+    let modes: Vec<bool> = match std::env::var("MODES").as_deref() {
+        Ok("on") => vec![true, true],
+        _ => vec![true, false, true, false],
+    };
+    for on in modes {
+        let conv = Conv::new(random_tensor(&wshape, 2), Some(random_values(oc, 3)), 1, 1)
+            .relu(true)
+            .winograd(on)
+            .winograd_block_bytes(block << 20)
+            .storing(DType::F32);
+        let mut g = Graph::new();
+        let xv = g.input("x", &x.shape, DType::F32);
+        let y = g.add("conv", Op::new(conv), &[xv]).unwrap();
+        g.output(y);
+        let mut ex = GpuExecutor::new(&ctx, g).expect("executor");
+        let n = ex.dispatch_count();
+        ex.run(&[(xv, &x)]).unwrap();
+        let t = Instant::now();
+        ex.run(&[(xv, &x)]).unwrap();
+        println!(
+            "winograd {on}: {:.1} ms ({n} dispatches)",
+            t.elapsed().as_secs_f64() * 1e3
+        );
+    }
+}

@@ -1,0 +1,40 @@
+// The 16 x 4 accumulator block of the subgroup kernels (conv_tiled.wgsl,
+// winograd_gemm.wgsl): 16 output channels x 4 outputs a thread, the 16 weights of a
+// step loaded by lanes 0..7 (channels lane and 8 + lane) and shared by
+// subgroupBroadcast.
+
+// The 16 accumulator rows (output channels) x 4 columns (outputs along the last axis),
+// a struct passed by value so that it stays in registers.
+struct Acc {
+    a0: vec4<f32>, a1: vec4<f32>, a2: vec4<f32>, a3: vec4<f32>,
+    a4: vec4<f32>, a5: vec4<f32>, a6: vec4<f32>, a7: vec4<f32>,
+    a8: vec4<f32>, a9: vec4<f32>, a10: vec4<f32>, a11: vec4<f32>,
+    a12: vec4<f32>, a13: vec4<f32>, a14: vec4<f32>, a15: vec4<f32>,
+}
+
+fn zero_acc() -> Acc {
+    let z = vec4<f32>(0.0);
+    return Acc(z, z, z, z, z, z, z, z, z, z, z, z, z, z, z, z);
+}
+
+// One kernel tap: acc.a<o> += w[o] * xv, the 16 weights taken from lanes 0..7 of wl / wh.
+fn tap(acc_in: Acc, xv: vec4<f32>, wl: f32, wh: f32) -> Acc {
+    var acc = acc_in;
+    acc.a0 += subgroupBroadcast(wl, 0u) * xv;
+    acc.a1 += subgroupBroadcast(wl, 1u) * xv;
+    acc.a2 += subgroupBroadcast(wl, 2u) * xv;
+    acc.a3 += subgroupBroadcast(wl, 3u) * xv;
+    acc.a4 += subgroupBroadcast(wl, 4u) * xv;
+    acc.a5 += subgroupBroadcast(wl, 5u) * xv;
+    acc.a6 += subgroupBroadcast(wl, 6u) * xv;
+    acc.a7 += subgroupBroadcast(wl, 7u) * xv;
+    acc.a8 += subgroupBroadcast(wh, 0u) * xv;
+    acc.a9 += subgroupBroadcast(wh, 1u) * xv;
+    acc.a10 += subgroupBroadcast(wh, 2u) * xv;
+    acc.a11 += subgroupBroadcast(wh, 3u) * xv;
+    acc.a12 += subgroupBroadcast(wh, 4u) * xv;
+    acc.a13 += subgroupBroadcast(wh, 5u) * xv;
+    acc.a14 += subgroupBroadcast(wh, 6u) * xv;
+    acc.a15 += subgroupBroadcast(wh, 7u) * xv;
+    return acc;
+}

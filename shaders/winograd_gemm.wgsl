@@ -1,0 +1,70 @@
+// The products of a Winograd convolution on subgroups (src/ops/conv/winograd_gpu.rs):
+// M[ξ, oc, t] (+)= Σ_ic U[ξ, oc, ic] V[ξ, ic, t] for the tiles of one block, shaped as
+// conv_tiled.wgsl's 1x1 kernel. A launch covers `blocks` consecutive (ξ, block of 16
+// output channels) pairs from `pair0` over input channels `ic0..ic0 + ics`; every
+// workgroup works on one pair, each thread on its 16 channels x 4 tiles (one vec4 of V
+// a step). The weights of the launch's pairs are the uniform array `w`,
+// [pair, ics, 16]; later input-channel chunks add onto M.
+#include "common.wgsl"
+#include "conv_acc.wgsl"
+
+struct Params {
+    // Input and output channels of the conv; vec4s per row of V and M; live vec4
+    // columns (the block's tiles / 4).
+    ic: u32, oc: u32, stride4: u32, n4: u32,
+    // First pair, output-channel blocks per ξ, pairs in this launch, threads per pair.
+    pair0: u32, n_ob: u32, blocks: u32, per_block: u32,
+    ic0: u32, ics: u32, accumulate: u32, pad0: u32,
+}
+
+// The Params words, read through `uniform_words` (common.wgsl): see there why.
+@group(0) @binding(0) var<uniform> words: array<vec4<u32>, 3>;
+@group(0) @binding(1) var<storage, read> v: array<vec4<f32>>;     // [ξ, ic, stride]
+@group(0) @binding(2) var<uniform> w: array<vec4<f32>, 4096>;
+@group(0) @binding(3) var<storage, read_write> m: array<vec4<f32>>; // [ξ, oc, stride]
+
+// This lane's weights of tap `i` of the chunk: channel lane%8 (wl) and 8 + lane%8 (wh).
+fn weights(i: u32, lane: u32) -> vec2<f32> {
+    let wi = i * 16u + (lane & 7u);
+    return vec2<f32>(w[wi >> 2u][wi & 3u], w[(wi >> 2u) + 2u][wi & 3u]);
+}
+
+fn read_params(o: u32) -> Params {
+    let a = words[o];
+    let b = words[o + 1u];
+    let c = words[o + 2u];
+    return Params(a.x, a.y, a.z, a.w, b.x, b.y, b.z, b.w, c.x, c.y, c.z, c.w);
+}
+
+@compute @workgroup_size(WG)
+fn main(th: Thread, @builtin(subgroup_invocation_id) lane: u32) {
+    let params = read_params(uniform_words(th.nwg));
+    let t = thread_id(th);
+    // Whole workgroups past the last pair leave (uniform over the workgroup).
+    if (t >= params.blocks * params.per_block) { return; }
+    let blk = t / params.per_block;
+    let s = t % params.per_block;
+    // Threads past the last column run on a clamped one (they supply weights to the
+    // others) and store nothing.
+    let col = min(s, params.n4 - 1u);
+    let pair = params.pair0 + blk;
+    let xi = pair / params.n_ob;
+    let oc0 = (pair % params.n_ob) * 16u;
+    var acc = zero_acc();
+    let row0 = (xi * params.ic + params.ic0) * params.stride4 + col;
+    for (var ci = 0u; ci < params.ics; ci++) {
+        let wv = weights(blk * params.ics + ci, lane);
+        acc = tap(acc, v[row0 + ci * params.stride4], wv.x, wv.y);
+    }
+    if (s >= params.n4) { return; }
+    var accs = array<vec4<f32>, 16>(acc.a0, acc.a1, acc.a2, acc.a3, acc.a4, acc.a5, acc.a6,
+        acc.a7, acc.a8, acc.a9, acc.a10, acc.a11, acc.a12, acc.a13, acc.a14, acc.a15);
+    for (var o = 0u; o < 16u; o++) {
+        let oc = oc0 + o;
+        if (oc >= params.oc) { break; }
+        let idx = (xi * params.oc + oc) * params.stride4 + col;
+        var val = accs[o];
+        if (params.accumulate != 0u) { val += m[idx]; }
+        m[idx] = val;
+    }
+}

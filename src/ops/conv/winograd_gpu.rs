@@ -1,0 +1,397 @@
+//! Winograd convolutions on the GPU (the algorithm and its transforms: ops/winograd.rs).
+//!
+//! A convolution runs block by block of tiles, three kernels a block:
+//! - shaders/winograd_input.wgsl: `V[ξ, ic, t]`, the input transform of every (input
+//!   channel, 4 tiles), one launch per input part;
+//! - the products `M[ξ, oc, t] = Σ_ic U[ξ, oc, ic] V[ξ, ic, t]`: with subgroups
+//!   shaders/winograd_gemm.wgsl, conv_tiled.wgsl's 1x1 kernel with the transformed
+//!   weights of (ξ, 16 output channels) pairs as its uniform array (one launch per ξ at
+//!   128 channels); without, shaders/winograd_gemm4.wgsl, groups of ξ a launch (all
+//!   144 at 128 channels);
+//! - shaders/winograd_output.wgsl: the output transform and the conv's epilogue, one
+//!   launch per output part.
+//!
+//! V and M are the op's two f32 scratch outputs (live during the node only), one block
+//! of tiles each: `block_bytes` bounds the larger, so the transforms stay in f32 and the
+//! planned memory grows by at most twice that. Unlike the cpu backend, the GPU path
+//! writes V and M out between the kernels: a kernel that kept them in workgroup memory
+//! would have to hold all 144 ξ of its tiles for the output transform.
+
+use std::sync::Arc;
+
+use bytemuck::{Pod, Zeroable};
+
+use super::schedule::{TILE_OC, TILE_WEIGHTS};
+use super::{Conv, Geom};
+use crate::ops::launch::{unused, Bind, Launch, TensorDesc, WORKGROUP_SIZE};
+use crate::ops::winograd::{self, Axis, F1, F2, F4};
+use crate::ops::{op_err, Launches};
+
+/// The default bound of one block's V or M (f32 bytes).
+pub const BLOCK_BYTES: usize = 64 << 20;
+
+/// How a convolution's tiles go through the GPU.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Plan {
+    pub axes: [Axis; 3],
+    /// Transformed positions of a tile.
+    pub n_xi: usize,
+    /// Tiles per axis and in all.
+    pub nt: [usize; 3],
+    pub n_tiles: usize,
+    /// Tiles per block (a multiple of 4: the products read V as vec4s), and the stride
+    /// of V's and M's rows.
+    pub block: usize,
+}
+
+impl Plan {
+    /// The plan for `g` with blocks of at most `block_bytes` of V or M, or `None` where
+    /// the kernels do not apply: the 3x3x3 and 3x3 stride-1 convolutions
+    /// ([`winograd::axes`] gives F(4,4,2) and 1 x F(4x4) for them), whatever the
+    /// padding.
+    pub fn new(g: &Geom, block_bytes: usize) -> Option<Self> {
+        let axes = winograd::axes(g)?;
+        if !(axes == [F4, F4, F2] || axes == [F1, F4, F4]) {
+            return None;
+        }
+        let n_xi = winograd::positions(&axes);
+        let nt = winograd::tiles(&axes, g.o);
+        let n_tiles: usize = nt.iter().product();
+        let per_tile = n_xi * g.ic.max(g.oc) * 4;
+        let block = ((block_bytes / per_tile) / 4 * 4)
+            .max(4)
+            .min(n_tiles.next_multiple_of(4));
+        Some(Self {
+            axes,
+            n_xi,
+            nt,
+            n_tiles,
+            block,
+        })
+    }
+
+    /// Blocks of tiles.
+    pub fn blocks(&self) -> usize {
+        self.n_tiles.div_ceil(self.block)
+    }
+
+    /// The shapes of the two f32 scratch outputs V and M (flat).
+    pub fn scratch_shapes(&self, g: &Geom) -> [Vec<usize>; 2] {
+        [
+            vec![self.n_xi * g.ic * self.block],
+            vec![self.n_xi * g.oc * self.block],
+        ]
+    }
+
+    fn alphas(&self) -> [(&'static str, f64); 3] {
+        let a = self.axes.map(|a| a.alpha() as f64);
+        [("AZ", a[0]), ("AY", a[1]), ("AX", a[2])]
+    }
+}
+
+/// The uniform of winograd_input.wgsl.
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct InputParams {
+    ic: u32,
+    ic0: u32,
+    ics: u32,
+    t0: u32,
+    i: [u32; 3],
+    nb: u32,
+    nt: [u32; 3],
+    nb4: u32,
+    p: [u32; 3],
+    stride: u32,
+}
+
+/// The uniform of winograd_output.wgsl.
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct OutputParams {
+    oc: u32,
+    oc0: u32,
+    ocs: u32,
+    t0: u32,
+    o: [u32; 3],
+    nb: u32,
+    nt: [u32; 3],
+    stride: u32,
+    relu: u32,
+    residual: u32,
+    _pad: [u32; 2],
+}
+
+/// The uniform of winograd_gemm.wgsl.
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct GemmParams {
+    ic: u32,
+    oc: u32,
+    stride4: u32,
+    n4: u32,
+    pair0: u32,
+    n_ob: u32,
+    blocks: u32,
+    per_block: u32,
+    ic0: u32,
+    ics: u32,
+    accumulate: u32,
+    _pad: u32,
+}
+
+/// The uniform of winograd_gemm4.wgsl.
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct Gemm4Params {
+    ic: u32,
+    oc: u32,
+    oc4: u32,
+    n_xi: u32,
+    stride4: u32,
+    n4: u32,
+    xi0: u32,
+    _pad: u32,
+}
+
+/// One launch of winograd_gemm.wgsl without its block: (ξ, 16-channel block) pairs
+/// `pair0..pair0 + blocks` over input channels `ic0..ic0 + ics`, and their weights.
+struct GemmStep {
+    pair0: usize,
+    blocks: usize,
+    ic0: usize,
+    ics: usize,
+    weights: Bind,
+}
+
+fn u32s<const N: usize>(v: [usize; N]) -> [u32; N] {
+    v.map(|x| x as u32)
+}
+
+impl Conv {
+    /// The GPU Winograd plan of this conv on input shape `x`, when it runs one.
+    pub fn gpu_winograd(&self, x: &[usize]) -> Option<Plan> {
+        if !self.winograd {
+            return None;
+        }
+        Plan::new(&self.geom(x).ok()?, self.winograd_block_bytes)
+    }
+
+    /// The transformed weights `U[ξ][oc][ic]` (cached, shared with the cpu backend).
+    fn transformed(&self, g: &Geom, plan: &Plan) -> &[f32] {
+        let w = self.weight.as_f32();
+        self.winograd_weights
+            .get_or_init(|| winograd::transform_weights(w, g.oc, g.ic, g.k, &plan.axes))
+    }
+
+    /// winograd_gemm.wgsl's launches (one block's), their weights packed once.
+    fn gemm_steps(&self, g: &Geom, plan: &Plan) -> Vec<GemmStep> {
+        let u = self.transformed(g, plan);
+        let n_ob = g.oc.div_ceil(TILE_OC);
+        let pairs = plan.n_xi * n_ob;
+        let chunk = g.ic.min(TILE_WEIGHTS / TILE_OC);
+        let per_launch = TILE_WEIGHTS / (chunk * TILE_OC);
+        let mut steps = Vec::new();
+        for ic0 in (0..g.ic).step_by(chunk) {
+            let ics = chunk.min(g.ic - ic0);
+            for pair0 in (0..pairs).step_by(per_launch) {
+                let blocks = per_launch.min(pairs - pair0);
+                let mut packed = vec![0.0f32; TILE_WEIGHTS];
+                for j in 0..blocks {
+                    let (xi, ob) = ((pair0 + j) / n_ob, (pair0 + j) % n_ob);
+                    for li in 0..ics {
+                        for lo in 0..TILE_OC {
+                            let oc = ob * TILE_OC + lo;
+                            if oc < g.oc {
+                                packed[(j * ics + li) * TILE_OC + lo] =
+                                    u[(xi * g.oc + oc) * g.ic + ic0 + li];
+                            }
+                        }
+                    }
+                }
+                steps.push(GemmStep {
+                    pair0,
+                    blocks,
+                    ic0,
+                    ics,
+                    weights: Bind::Const(Arc::new(bytemuck::cast_slice(&packed).to_vec())),
+                });
+            }
+        }
+        steps
+    }
+
+    /// winograd_gemm4.wgsl's launches (one block's): groups of ξ whose weights, `[ξ,
+    /// ic, oc4]` vec4s of 4 output channels, stay within the block bound (one group of
+    /// all 144 at 128 channels).
+    fn gemm4_groups(&self, g: &Geom, plan: &Plan) -> Vec<(usize, usize, Bind)> {
+        let u = self.transformed(g, plan);
+        let oc4 = g.oc.div_ceil(4) * 4;
+        let per_xi = (self.winograd_block_bytes / (g.ic * oc4 * 4)).max(1);
+        let mut groups = Vec::new();
+        for xi0 in (0..plan.n_xi).step_by(per_xi) {
+            let n = per_xi.min(plan.n_xi - xi0);
+            let mut packed = vec![0.0f32; n * g.ic * oc4];
+            for lxi in 0..n {
+                for oc in 0..g.oc {
+                    for ic in 0..g.ic {
+                        packed[(lxi * g.ic + ic) * oc4 + oc] =
+                            u[((xi0 + lxi) * g.oc + oc) * g.ic + ic];
+                    }
+                }
+            }
+            groups.push((
+                xi0,
+                n,
+                Bind::Const(Arc::new(bytemuck::cast_slice(&packed).to_vec())),
+            ));
+        }
+        groups
+    }
+
+    /// The launches of `plan` on input `ins[0]` (and the residual `ins[1]`) giving
+    /// `outs` = (y, V, M).
+    pub(super) fn winograd_launches(
+        &self,
+        g: &Geom,
+        plan: &Plan,
+        ins: &[TensorDesc],
+        outs: &[TensorDesc],
+        subgroups: bool,
+    ) -> Launches {
+        let (x, y) = (&ins[0], &outs[0]);
+        if self.residual && ins[1].parts != y.parts {
+            return op_err(format!(
+                "conv residual {:?} is stored in other parts than the output {:?}",
+                ins[1].parts, y.parts
+            ));
+        }
+        if !(outs[1].is_single() && outs[2].is_single()) {
+            return op_err(format!(
+                "conv {:?}: a block of its Winograd transformed values ({} bytes) exceeds \
+                 the device's storage binding; run with {}=1",
+                x.shape,
+                4 * outs[1].numel().max(outs[2].numel()),
+                winograd::DISABLE_ENV
+            ));
+        }
+        let (v, m) = (
+            Bind::Output { output: 1, part: 0 },
+            Bind::Output { output: 2, part: 0 },
+        );
+        let consts = plan.alphas();
+        let stride = plan.block;
+        let gemm = if subgroups {
+            Ok(self.gemm_steps(g, plan))
+        } else {
+            Err(self.gemm4_groups(g, plan))
+        };
+        let biases: Vec<Bind> = y.parts.iter().map(|o| self.bias_bind(o.clone())).collect();
+        let mut out = Vec::new();
+        for b in 0..plan.blocks() {
+            let t0 = b * plan.block;
+            let nb = plan.block.min(plan.n_tiles - t0);
+            let nb4 = nb.next_multiple_of(4);
+            for (pi, ics) in x.parts.iter().enumerate() {
+                let params = InputParams {
+                    ic: g.ic as u32,
+                    ic0: ics.start as u32,
+                    ics: ics.len() as u32,
+                    t0: t0 as u32,
+                    i: u32s(g.i),
+                    nb: nb as u32,
+                    nt: u32s(plan.nt),
+                    nb4: nb4 as u32,
+                    p: u32s(g.p),
+                    stride: stride as u32,
+                };
+                let l = Launch::new("winograd_input.wgsl", "main", &params)
+                    .bind(Bind::Input { input: 0, part: pi })
+                    .bind(v.clone())
+                    .threads((ics.len() * nb4 / 4) as u64);
+                out.push(consts.iter().fold(l, |l, &(n, a)| l.constant(n, a)));
+            }
+            match &gemm {
+                Ok(steps) => {
+                    let per_block = (nb4 / 4).next_multiple_of(WORKGROUP_SIZE as usize);
+                    for st in steps {
+                        let params = GemmParams {
+                            ic: g.ic as u32,
+                            oc: g.oc as u32,
+                            stride4: (stride / 4) as u32,
+                            n4: (nb4 / 4) as u32,
+                            pair0: st.pair0 as u32,
+                            n_ob: g.oc.div_ceil(TILE_OC) as u32,
+                            blocks: st.blocks as u32,
+                            per_block: per_block as u32,
+                            ic0: st.ic0 as u32,
+                            ics: st.ics as u32,
+                            accumulate: (st.ic0 > 0) as u32,
+                            _pad: 0,
+                        };
+                        out.push(
+                            Launch::new("winograd_gemm.wgsl", "main", &params)
+                                .bind(v.clone())
+                                .bind(st.weights.clone())
+                                .bind(m.clone())
+                                .threads((st.blocks * per_block) as u64),
+                        );
+                    }
+                }
+                Err(groups) => {
+                    let oc4 = g.oc.div_ceil(4);
+                    for (xi0, n, weights) in groups {
+                        let params = Gemm4Params {
+                            ic: g.ic as u32,
+                            oc: g.oc as u32,
+                            oc4: oc4 as u32,
+                            n_xi: *n as u32,
+                            stride4: (stride / 4) as u32,
+                            n4: (nb4 / 4) as u32,
+                            xi0: *xi0 as u32,
+                            _pad: 0,
+                        };
+                        out.push(
+                            Launch::new("winograd_gemm4.wgsl", "main", &params)
+                                .bind(v.clone())
+                                .bind(weights.clone())
+                                .bind(m.clone())
+                                .threads((n * oc4 * nb4 / 4) as u64),
+                        );
+                    }
+                }
+            }
+            for (po, ocs) in y.parts.iter().enumerate() {
+                let params = OutputParams {
+                    oc: g.oc as u32,
+                    oc0: ocs.start as u32,
+                    ocs: ocs.len() as u32,
+                    t0: t0 as u32,
+                    o: u32s(g.o),
+                    nb: nb as u32,
+                    nt: u32s(plan.nt),
+                    stride: stride as u32,
+                    relu: self.relu as u32,
+                    residual: self.residual as u32,
+                    _pad: [0; 2],
+                };
+                let res = if self.residual {
+                    Bind::Input { input: 1, part: po }
+                } else {
+                    unused()
+                };
+                let l = Launch::new("winograd_output.wgsl", "main", &params)
+                    .bind(m.clone())
+                    .bind(biases[po].clone())
+                    .bind(res)
+                    .bind(Bind::Output {
+                        output: 0,
+                        part: po,
+                    })
+                    .threads((ocs.len() * nb.div_ceil(4)) as u64);
+                out.push(consts.iter().fold(l, |l, &(n, a)| l.constant(n, a)));
+            }
+        }
+        Ok(out)
+    }
+}

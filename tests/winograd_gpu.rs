@@ -1,0 +1,212 @@
+//! The GPU Winograd convolutions (src/ops/conv/winograd_gpu.rs) against the direct CPU
+//! reference, on both kernel families (subgroups, portable): F(4,4,2) 3D and F(4x4) 2D
+//! tiles on odd and round shapes, padding 0 and 1, residuals, several blocks of tiles
+//! (a partial last one, blocks that end inside a group of 4 tiles), input and output
+//! channels split over bindings, f16 storage.
+
+mod common;
+
+use std::sync::Arc;
+
+use sphere::ops::conv::Conv;
+use sphere::ops::Op;
+use sphere::selfcheck::{random_tensor, random_values};
+use sphere::{DType, GpuContext, HostTensor};
+
+/// SPEC §9's f32 tolerance scale; the measured error is printed (a few 1e-6 of the
+/// output's magnitude, the rounding of F(4, 3)'s points ±2).
+const RTOL: f32 = 5e-5;
+
+fn conv(ic: usize, oc: usize, k: &[usize], pad: usize, seed: u64) -> Conv {
+    let mut w = vec![oc, ic];
+    w.extend_from_slice(k);
+    Conv::new(
+        random_tensor(&w, seed),
+        Some(random_values(oc, seed + 1)),
+        1,
+        pad,
+    )
+}
+
+fn input(c: usize, dims: &[usize], seed: u64) -> HostTensor {
+    let mut s = vec![c];
+    s.extend_from_slice(dims);
+    random_tensor(&s, seed)
+}
+
+/// Checks `op` on `ctx` against the reference and that it ran the Winograd kernels.
+fn check_on(ctx: &Arc<GpuContext>, label: &str, op: &Conv, ins: &[HostTensor]) -> f32 {
+    assert!(
+        op.gpu_winograd(&ins[0].shape).is_some(),
+        "{label}: not a Winograd conv"
+    );
+    let (got, want) = common::run_both_on(ctx, Op::new(op.clone()), ins);
+    common::assert_close(label, &got, &want, 1e-5, RTOL)
+}
+
+fn check_both(label: &str, op: &Conv, ins: &[HostTensor]) {
+    check_on(common::ctx(), label, op, ins);
+    check_on(common::plain_ctx(), &format!("{label} (portable)"), op, ins);
+}
+
+#[test]
+fn winograd_3d_matches_the_direct_reference() {
+    // (ic, oc, dims, pad): odd dims (partial tiles on every axis), round ones, no padding,
+    // 40 and 160 channels (several (ξ, channel block) pairs a launch, input-channel
+    // chunks of the subgroup GEMM), an axis shorter than a tile.
+    for (i, (ic, oc, dims, pad)) in [
+        (5, 7, [17, 13, 5], 1),
+        (8, 16, [16, 16, 8], 1),
+        (3, 17, [4, 5, 3], 0),
+        (40, 19, [5, 6, 8], 1),
+        (16, 33, [9, 3, 2], 1),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let op = conv(ic, oc, &[3, 3, 3], pad, 10 + i as u64).relu(i % 2 == 0);
+        let x = input(ic, &dims, 20 + i as u64);
+        check_both(&format!("3d {ic}->{oc} {dims:?} p{pad}"), &op, &[x]);
+    }
+}
+
+#[test]
+fn winograd_2d_and_one_tap_axes() {
+    for (i, (ic, oc, dims, pad)) in [
+        (6, 5, [17, 13], 1),
+        (16, 16, [24, 77], 1),
+        (120, 3, [5, 8], 1),
+        (7, 18, [6, 9], 0),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let op = conv(ic, oc, &[3, 3], pad, 30 + i as u64).relu(i % 2 == 1);
+        let x = input(ic, &dims, 40 + i as u64);
+        check_both(&format!("2d {ic}->{oc} {dims:?} p{pad}"), &op, &[x]);
+    }
+    // A 3D kernel with a 1-tap middle axis: the cpu backend's Winograd only; the GPU
+    // runs the direct kernels.
+    let op = conv(6, 9, &[3, 1, 3], 1, 50);
+    let x = input(6, &[9, 5, 7], 51);
+    assert!(op.gpu_winograd(&x.shape).is_none());
+    assert!(op.scratch_shapes(&x.shape).is_empty());
+    common::check("3d k3x1x3 (direct)", Op::new(op), &[x]);
+}
+
+#[test]
+fn winograd_residual_and_many_blocks() {
+    let (c, dims) = (12, [13, 11, 7]);
+    let x = input(c, &dims, 60);
+    let r = input(c, &dims, 61);
+    let op = conv(c, c, &[3, 3, 3], 1, 62).relu(true).with_residual(true);
+    check_both("3d residual", &op, &[x.clone(), r.clone()]);
+    // Blocks of 8 tiles: 4 x 3 x 4 = 48 tiles in 6 blocks.
+    let small = op.clone().winograd_block_bytes(144 * c * 4 * 8);
+    let plan = small.gpu_winograd(&x.shape).unwrap();
+    assert_eq!((plan.block, plan.blocks()), (8, 6));
+    check_both("3d residual, 6 blocks", &small, &[x.clone(), r.clone()]);
+    // A block size that leaves a partial last block (12 tiles: 48 = 4 x 12, then 2D).
+    let x2 = input(9, &[21, 30], 63);
+    let op2 = conv(9, 10, &[3, 3], 1, 64).winograd_block_bytes(36 * 10 * 4 * 12);
+    let plan = op2.gpu_winograd(&x2.shape).unwrap();
+    assert_eq!((plan.n_tiles, plan.block, plan.blocks()), (48, 12, 4));
+    let op3 = conv(9, 10, &[3, 3], 1, 64).winograd_block_bytes(36 * 10 * 4 * 20);
+    assert_eq!(op3.gpu_winograd(&x2.shape).unwrap().blocks(), 3);
+    check_both("2d, 4 blocks", &op2, std::slice::from_ref(&x2));
+    check_both("2d, 3 blocks, the last partial", &op3, &[x2]);
+}
+
+#[test]
+fn winograd_with_split_tensors() {
+    // 2D: 48 channels of 24 x 24 f32 (2304 bytes): 64 KiB bindings hold 28 channels,
+    // so input, output and residual come in 2 parts; blocks of 8 tiles (55 KiB of V).
+    // 3D: 12 channels of 10 x 12 x 8 (3840 bytes) in 32 KiB bindings, blocks of 4 tiles.
+    let cases = [
+        (48, vec![24, 24], vec![3, 3], 65536),
+        (12, vec![10, 12, 8], vec![3, 3, 3], 32768),
+    ];
+    for (i, (c, dims, k, binding)) in cases.into_iter().enumerate() {
+        let x = input(c, &dims, 70 + i as u64);
+        let r = input(c, &dims, 72 + i as u64);
+        let op = conv(c, c, &k, 1, 74 + i as u64)
+            .relu(true)
+            .with_residual(true)
+            .winograd_block_bytes(binding as usize);
+        for no_subgroups in [false, true] {
+            let ctx = common::small_binding_ctx_with(binding, no_subgroups);
+            check_on(
+                &ctx,
+                &format!("{dims:?} split parts (no subgroups: {no_subgroups})"),
+                &op,
+                &[x.clone(), r.clone()],
+            );
+        }
+    }
+    // Blocks larger than a binding: a clear error, not a wrong result.
+    let (c, dims) = (12, [10, 12, 8]);
+    let ctx = common::small_binding_ctx(32768);
+    let mut g = sphere::Graph::new();
+    let xv = g.input("x", &[c, dims[0], dims[1], dims[2]], DType::F32);
+    let y = g
+        .add("conv", Op::new(conv(c, c, &[3, 3, 3], 1, 76)), &[xv])
+        .unwrap();
+    g.output(y);
+    let err = match sphere::graph::gpu::GpuExecutor::new(&ctx, g) {
+        Ok(_) => panic!("V of 16 MiB cannot be bound in 32 KiB"),
+        Err(e) => e.to_string(),
+    };
+    assert!(err.contains("SPHERE_NO_WINOGRAD"), "{err}");
+}
+
+fn half(t: &HostTensor) -> HostTensor {
+    sphere::ops::cast::cast_cpu(t, DType::F16)
+}
+
+/// f16 storage: f16 input, residual and output, the transforms and products in f32.
+/// Within one f16 step of the reference (which sums the same f16 values in f32).
+#[test]
+fn winograd_with_f16_storage() {
+    let (ic, oc, dims) = (10, 14, [9, 7, 6]);
+    let x = half(&input(ic, &dims, 80));
+    let r = half(&input(oc, &dims, 81));
+    let op = conv(ic, oc, &[3, 3, 3], 1, 82)
+        .relu(true)
+        .with_residual(true)
+        .storing(DType::F16);
+    for ctx in [common::ctx(), common::plain_ctx()] {
+        let (got, want) = common::run_both_on(ctx, Op::new(op.clone()), &[x.clone(), r.clone()]);
+        assert_eq!(got.dtype(), DType::F16);
+        let (g, w) = (cast(&got).as_f32().to_vec(), cast(&want).as_f32().to_vec());
+        let max = w.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        let mut differ = 0;
+        for (a, b) in g.iter().zip(&w) {
+            let step = (b.abs() * 2f32.powi(-10)).max(2f32.powi(-24));
+            assert!((a - b).abs() <= step + RTOL * max, "{a} vs {b}");
+            differ += (a != b) as usize;
+        }
+        println!("f16 winograd: {differ} of {} differ by one step", w.len());
+        assert!(differ * 20 < w.len(), "{differ} of {} differ", w.len());
+    }
+}
+
+fn cast(t: &HostTensor) -> HostTensor {
+    sphere::ops::cast::cast_cpu(t, DType::F32)
+}
+
+/// Winograd off: the same convolution runs the direct kernels (no scratch outputs).
+#[test]
+fn winograd_can_be_turned_off() {
+    let op = conv(5, 7, &[3, 3, 3], 1, 90);
+    let x = input(5, &[9, 7, 5], 91);
+    assert!(op.gpu_winograd(&x.shape).is_some());
+    let off = op.clone().winograd(false);
+    assert!(off.gpu_winograd(&x.shape).is_none());
+    assert!(off.scratch_shapes(&x.shape).is_empty());
+    // Strided and 1x1 convolutions never take the Winograd path.
+    let strided = Conv::new(random_tensor(&[7, 5, 3, 3, 3], 92), None, 2, 1);
+    assert!(strided.gpu_winograd(&x.shape).is_none());
+    let (a, _) = common::run_both_on(common::ctx(), Op::new(op), std::slice::from_ref(&x));
+    let (b, _) = common::run_both_on(common::ctx(), Op::new(off), &[x]);
+    common::assert_close("winograd vs direct", &a, &b, 1e-5, RTOL);
+}
