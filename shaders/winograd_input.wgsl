@@ -6,6 +6,7 @@
 #include "common.wgsl"
 #include "winograd_axes.wgsl"
 #dtype XT 1
+#dtype X4T 3
 
 struct Params {
     // Input channels of the conv and the first one of this input part, its channels,
@@ -23,6 +24,13 @@ struct Params {
 @group(0) @binding(0) var<uniform> words: array<vec4<u32>, 4>;
 @group(0) @binding(1) var<storage, read> x: array<XT>;     // this part: [ics, id, ih, iw]
 @group(0) @binding(2) var<storage, read_write> v: array<vec4<f32>>; // [ξ, ic, stride]
+// The input again, as vec4s, for ROWS.
+@group(0) @binding(3) var<storage, read> x4: array<vec4<X4T>>;
+
+// The 3D tiles' rows: the last axis is F(2, 3) with padding 1 and its length a multiple
+// of 8, so a thread's 4 tiles are consecutive along it and their 10 inputs of a row are
+// two aligned vec4s and their two neighbours (4 loads instead of 16).
+override ROWS: bool = false;
 
 fn read_params(o: u32) -> Params {
     let a = words[o];
@@ -63,16 +71,41 @@ fn main(th: Thread) {
     }
 
     var d: array<vec4<f32>, TILE_MAX>;
-    for (var a = 0u; a < AZ; a++) {
-        for (var b = 0u; b < AY; b++) {
-            for (var c = 0u; c < AX; c++) {
-                let off = vec3<i32>(vec3<u32>(a, b, c));
-                var q: vec4<f32>;
-                for (var j = 0u; j < 4u; j++) {
-                    let at = org[j] + off;
-                    q[j] = load(p, row, at.x, at.y, at.z, live[j]);
+    if (ROWS) {
+        // Input x of tile j at position c: 2 (tx0 + j) - 1 + c, tx0 = 4 k.
+        let xs = org[0].z + 1;
+        for (var a = 0u; a < AZ; a++) {
+            let z = org[0].x + i32(a);
+            for (var b = 0u; b < AY; b++) {
+                let y = org[0].y + i32(b);
+                let row_in = z >= 0 && z < i32(p.id) && y >= 0 && y < i32(p.ih);
+                let base = row + (u32(clamp(z, 0, i32(p.id) - 1)) * p.ih
+                                  + u32(clamp(y, 0, i32(p.ih) - 1))) * p.iw + u32(xs);
+                let zero = vec4<f32>(0.0);
+                let v0 = select(zero, vec4<f32>(x4[base / 4u]), row_in);
+                let v1 = select(zero, vec4<f32>(x4[base / 4u + 1u]), row_in);
+                let before = select(0.0, f32(x[max(base, 1u) - 1u]), row_in && xs > 0);
+                let after = select(0.0, f32(x[min(base + 8u, row + p.id * p.ih * p.iw - 1u)]),
+                                   row_in && xs + 8 < i32(p.iw));
+                let o = (a * AY + b) * 4u;
+                d[o] = vec4<f32>(before, v0.y, v0.w, v1.y);
+                d[o + 1u] = vec4<f32>(v0.x, v0.z, v1.x, v1.z);
+                d[o + 2u] = vec4<f32>(v0.y, v0.w, v1.y, v1.w);
+                d[o + 3u] = vec4<f32>(v0.z, v1.x, v1.z, after);
+            }
+        }
+    } else {
+        for (var a = 0u; a < AZ; a++) {
+            for (var b = 0u; b < AY; b++) {
+                for (var c = 0u; c < AX; c++) {
+                    let off = vec3<i32>(vec3<u32>(a, b, c));
+                    var q: vec4<f32>;
+                    for (var j = 0u; j < 4u; j++) {
+                        let at = org[j] + off;
+                        q[j] = load(p, row, at.x, at.y, at.z, live[j]);
+                    }
+                    d[(a * AY + b) * AX + c] = q;
                 }
-                d[(a * AY + b) * AX + c] = q;
             }
         }
     }

@@ -109,6 +109,23 @@ fn every_model_and_stereo_launch_matches_its_shader_params() {
     }
     let (g, _) = sphere::selfcheck::graph().unwrap();
     total += check_graph("selfcheck", &g, MAX_BINDING, &mut layouts, &mut seen);
+    // The Winograd kernels (`full`'s 128-channel convolutions run them; tiny's and
+    // small's have too few channels), 3D and 2D, f32 and f16 outputs.
+    let mut g = Graph::new();
+    let x3 = g.input("x3", &[8, 9, 7, 16], DType::F32);
+    let x2 = g.input("x2", &[8, 13, 11], DType::F32);
+    for (name, x, k, out) in [
+        ("w3", x3, vec![8, 8, 3, 3, 3], DType::F32),
+        ("w2", x2, vec![8, 8, 3, 3], DType::F16),
+    ] {
+        let conv =
+            sphere::ops::conv::Conv::new(sphere::selfcheck::random_tensor(&k, 1), None, 1, 1)
+                .winograd_min_channels(1)
+                .storing(out);
+        let y = g.add(name, sphere::ops::Op::new(conv), &[x]).unwrap();
+        g.output(y);
+    }
+    total += check_graph("winograd convs", &g, MAX_BINDING, &mut layouts, &mut seen);
     println!("{total} launches of {} kernels checked:", seen.len());
     for (shader, entry) in &seen {
         println!("  {shader}:{entry}");

@@ -20,12 +20,14 @@ const RTOL: f32 = 5e-5;
 fn conv(ic: usize, oc: usize, k: &[usize], pad: usize, seed: u64) -> Conv {
     let mut w = vec![oc, ic];
     w.extend_from_slice(k);
+    // Winograd at any channel count (the default starts at 64, where it pays).
     Conv::new(
         random_tensor(&w, seed),
         Some(random_values(oc, seed + 1)),
         1,
         pad,
     )
+    .winograd_min_channels(1)
 }
 
 fn input(c: usize, dims: &[usize], seed: u64) -> HostTensor {
@@ -203,9 +205,16 @@ fn winograd_can_be_turned_off() {
     let off = op.clone().winograd(false);
     assert!(off.gpu_winograd(&x.shape).is_none());
     assert!(off.scratch_shapes(&x.shape).is_empty());
-    // Strided and 1x1 convolutions never take the Winograd path.
-    let strided = Conv::new(random_tensor(&[7, 5, 3, 3, 3], 92), None, 2, 1);
+    // Strided and 1x1 convolutions never take the Winograd path, nor by default do
+    // convolutions of fewer than 64 channels.
+    let strided =
+        Conv::new(random_tensor(&[7, 5, 3, 3, 3], 92), None, 2, 1).winograd_min_channels(1);
     assert!(strided.gpu_winograd(&x.shape).is_none());
+    let w = |ic, oc| Conv::new(random_tensor(&[oc, ic, 3, 3, 3], 93), None, 1, 1);
+    let x64 = [64, 4, 4, 4];
+    assert!(w(64, 64).gpu_winograd(&x64).is_some());
+    assert!(w(64, 63).gpu_winograd(&x64).is_none());
+    assert!(w(63, 64).gpu_winograd(&[63, 4, 4, 4]).is_none());
     let (a, _) = common::run_both_on(common::ctx(), Op::new(op), std::slice::from_ref(&x));
     let (b, _) = common::run_both_on(common::ctx(), Op::new(off), &[x]);
     common::assert_close("winograd vs direct", &a, &b, 1e-5, RTOL);

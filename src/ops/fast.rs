@@ -67,8 +67,50 @@ pub fn join_columns(rows: usize, n: usize, parts: &[(Range<usize>, Vec<f32>)]) -
 const CHUNK_VALUES: usize = 4 << 20;
 
 /// `C[m, n] (row stride ldc) = A[m, k] B[k, n]` (row-major, contiguous A and B).
+///
+/// With AVX-512 the product splits over the threads by panels of 32 columns (or, for
+/// narrow products, by rows), each part on the kernel of ops/avx512.rs; else
+/// `matrixmultiply`, threaded inside.
 pub(crate) fn sgemm(m: usize, k: usize, n: usize, a: &[f32], b: &[f32], c: &mut [f32], ldc: usize) {
-    sgemm_strided(m, k, n, a, b, (n, 1), c, ldc);
+    if !super::avx512::available() || m == 0 || n == 0 {
+        return sgemm_strided(m, k, n, a, b, (n, 1), c, ldc);
+    }
+    assert!(a.len() >= m * k && b.len() >= k * n && c.len() >= (m - 1) * ldc + n);
+    let c_len = c.len();
+    let c_ptr = SendPtr(c.as_mut_ptr());
+    let panels = n.div_ceil(32);
+    if panels >= threads() {
+        par_ranges(panels, |ps| {
+            let cols = ps.start * 32..(ps.end * 32).min(n);
+            // SAFETY: this part writes only columns `cols` of C's m rows, which no
+            // other part touches; the slice from its first column lies inside `c`.
+            let cp = unsafe {
+                std::slice::from_raw_parts_mut(c_ptr.get().add(cols.start), c_len - cols.start)
+            };
+            super::avx512::sgemm(m, k, cols.len(), a, &b[cols.start..], n, cp, ldc);
+        });
+    } else {
+        par_ranges(m.div_ceil(8), |rs| {
+            let rows = rs.start * 8..(rs.end * 8).min(m);
+            let at = rows.start * ldc;
+            // SAFETY: this part writes only rows `rows` of C, which no other part touches.
+            let cp = unsafe { std::slice::from_raw_parts_mut(c_ptr.get().add(at), c_len - at) };
+            super::avx512::sgemm(rows.len(), k, n, &a[rows.start * k..], b, n, cp, ldc);
+        });
+    }
+}
+
+/// A raw pointer the scoped threads write disjoint parts of a buffer through.
+#[derive(Clone, Copy)]
+struct SendPtr(*mut f32);
+// SAFETY: used only for writes to disjoint elements, joined before the buffer is read.
+unsafe impl Send for SendPtr {}
+// SAFETY: as above; the workers share the pointer, never an element.
+unsafe impl Sync for SendPtr {}
+impl SendPtr {
+    fn get(self) -> *mut f32 {
+        self.0
+    }
 }
 
 /// Like [`sgemm`] with B's (row, column) strides given, e.g. `(1, k)` to read a

@@ -3,6 +3,7 @@
 //! backend — and its WGSL launches). [`Op`] holds any of them and is the one place
 //! that dispatches, with the checks all ops share.
 
+pub mod avx512;
 pub mod cast;
 pub mod contract;
 pub mod conv;

@@ -362,17 +362,42 @@ pub fn conv(
                 }
             }
         });
-        // One GEMM per transformed position (threaded inside).
-        for xi in 0..n_xi {
-            fast::sgemm(
-                g.oc,
-                g.ic,
-                tb,
-                &u[xi * g.oc * g.ic..(xi + 1) * g.oc * g.ic],
-                &v[xi * g.ic * tb..(xi + 1) * g.ic * tb],
-                &mut m[xi * g.oc * tb..],
-                tb,
-            );
+        // One GEMM per transformed position: with AVX-512, the positions split over the
+        // threads, each product on one (ops/avx512.rs); else `matrixmultiply`, threaded
+        // inside each product.
+        if super::avx512::available() {
+            let (v, m_ptr) = (&v, SendPtr(m.as_mut_ptr()));
+            fast::par_ranges(n_xi, |xis| {
+                for xi in xis {
+                    // SAFETY: position ξ's rows of M belong to this job alone and lie
+                    // inside `m` (n_xi x oc x cap values).
+                    let mx = unsafe {
+                        std::slice::from_raw_parts_mut(m_ptr.get().add(xi * g.oc * tb), g.oc * tb)
+                    };
+                    super::avx512::sgemm(
+                        g.oc,
+                        g.ic,
+                        tb,
+                        &u[xi * g.oc * g.ic..(xi + 1) * g.oc * g.ic],
+                        &v[xi * g.ic * tb..(xi + 1) * g.ic * tb],
+                        tb,
+                        mx,
+                        tb,
+                    );
+                }
+            });
+        } else {
+            for xi in 0..n_xi {
+                fast::sgemm(
+                    g.oc,
+                    g.ic,
+                    tb,
+                    &u[xi * g.oc * g.ic..(xi + 1) * g.oc * g.ic],
+                    &v[xi * g.ic * tb..(xi + 1) * g.ic * tb],
+                    &mut m[xi * g.oc * tb..],
+                    tb,
+                );
+            }
         }
         // Output transform and epilogue.
         let (m, y_ptr) = (&m, SendPtr(y.as_mut_ptr()));

@@ -55,6 +55,9 @@ pub struct Conv {
     /// The GPU Winograd path's bound on one block's transformed values
     /// ([`winograd_gpu::BLOCK_BYTES`]).
     pub winograd_block_bytes: usize,
+    /// The fewest input and output channels for which the GPU runs Winograd
+    /// ([`winograd_gpu::MIN_CHANNELS`]; the cpu backend runs it at any count).
+    pub winograd_min_channels: usize,
     /// Winograd-transformed weights, made on first use (by either backend).
     pub winograd_weights: super::winograd::WeightCache,
 }
@@ -100,6 +103,7 @@ impl Conv {
             out: DType::F32,
             winograd: super::winograd::enabled(),
             winograd_block_bytes: winograd_gpu::BLOCK_BYTES,
+            winograd_min_channels: winograd_gpu::MIN_CHANNELS,
             winograd_weights: Default::default(),
         }
     }
@@ -119,6 +123,11 @@ impl Conv {
     /// Runs Winograd where it applies (`on`), or the direct kernels.
     pub fn winograd(mut self, on: bool) -> Self {
         self.winograd = on;
+        self
+    }
+    /// Runs the GPU Winograd path from `n` input and output channels on.
+    pub fn winograd_min_channels(mut self, n: usize) -> Self {
+        self.winograd_min_channels = n;
         self
     }
     /// Bounds the GPU Winograd path's blocks of transformed values to `bytes`.

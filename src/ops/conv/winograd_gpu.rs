@@ -30,6 +30,14 @@ use crate::ops::{op_err, Launches};
 /// The default bound of one block's V or M (f32 bytes).
 pub const BLOCK_BYTES: usize = 64 << 20;
 
+/// The fewest input and output channels for which the GPU runs Winograd by default. On
+/// llvmpipe a 3D tile costs about 1.2 µs per input channel (input transform), 0.9 µs
+/// per output channel (output transform) and 11 ns per channel pair (products), the
+/// direct kernel 70 ns per pair: Winograd pays from about 36 channels (`full`'s 128:
+/// 3.7 s against 9.4-13 s a conv; `small`'s 32: slower, 379 against 302 ms for the
+/// voxel branch).
+pub const MIN_CHANNELS: usize = 64;
+
 /// How a convolution's tiles go through the GPU.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Plan {
@@ -42,14 +50,20 @@ pub struct Plan {
     /// Tiles per block (a multiple of 4: the products read V as vec4s), and the stride
     /// of V's and M's rows.
     pub block: usize,
+    /// The input transform reads whole rows as vec4s (`ROWS` in
+    /// shaders/winograd_input.wgsl): 3D, the last axis padded by 1 and a multiple of 8.
+    pub rows: bool,
 }
 
 impl Plan {
     /// The plan for `g` with blocks of at most `block_bytes` of V or M, or `None` where
     /// the kernels do not apply: the 3x3x3 and 3x3 stride-1 convolutions
     /// ([`winograd::axes`] gives F(4,4,2) and 1 x F(4x4) for them), whatever the
-    /// padding.
-    pub fn new(g: &Geom, block_bytes: usize) -> Option<Self> {
+    /// padding, with at least `min_channels` input and output channels.
+    pub fn new(g: &Geom, block_bytes: usize, min_channels: usize) -> Option<Self> {
+        if g.ic.min(g.oc) < min_channels {
+            return None;
+        }
         let axes = winograd::axes(g)?;
         if !(axes == [F4, F4, F2] || axes == [F1, F4, F4]) {
             return None;
@@ -61,12 +75,14 @@ impl Plan {
         let block = ((block_bytes / per_tile) / 4 * 4)
             .max(4)
             .min(n_tiles.next_multiple_of(4));
+        let rows = axes[2] == F2 && g.p[2] == 1 && g.i[2].is_multiple_of(8);
         Some(Self {
             axes,
             n_xi,
             nt,
             n_tiles,
             block,
+            rows,
         })
     }
 
@@ -174,7 +190,11 @@ impl Conv {
         if !self.winograd {
             return None;
         }
-        Plan::new(&self.geom(x).ok()?, self.winograd_block_bytes)
+        Plan::new(
+            &self.geom(x).ok()?,
+            self.winograd_block_bytes,
+            self.winograd_min_channels,
+        )
     }
 
     /// The transformed weights `U[ξ][oc][ic]` (cached, shared with the cpu backend).
@@ -308,6 +328,8 @@ impl Conv {
                 let l = Launch::new("winograd_input.wgsl", "main", &params)
                     .bind(Bind::Input { input: 0, part: pi })
                     .bind(v.clone())
+                    .bind(Bind::Input { input: 0, part: pi })
+                    .constant("ROWS", plan.rows as u8 as f64)
                     .threads((ics.len() * nb4 / 4) as u64);
                 out.push(consts.iter().fold(l, |l, &(n, a)| l.constant(n, a)));
             }
