@@ -1,6 +1,7 @@
 //! Times one convolution node on the GPU: `cargo run --release --example conv_bench --
-//! IC OC D H W [BLOCK_MIB]` (a 3x3x3 conv, padding 1; D = 1 for a 3x3 2D conv), with
-//! Winograd on (blocks of BLOCK_MIB MiB) and off, in one process.
+//! IC OC D H W [BLOCK_MIB]` (a 3x3x3 conv, padding 1; D = 1 for a 3x3 2D conv; `K1=1`:
+//! a 1x1 conv), with Winograd on (blocks of BLOCK_MIB MiB) and off, in one process
+//! (`MODES=on`: on only; `NO_SUBGROUPS=1`: the portable kernels).
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -24,8 +25,13 @@ fn main() {
         })
         .expect("adapter"),
     );
+    let k = if std::env::var_os("K1").is_some() {
+        1
+    } else {
+        3
+    };
     let (wshape, xshape) = if d == 1 {
-        (vec![oc, ic, 3, 3], vec![ic, h, w])
+        (vec![oc, ic, k, k], vec![ic, h, w])
     } else {
         (vec![oc, ic, 3, 3, 3], vec![ic, d, h, w])
     };
@@ -35,11 +41,17 @@ fn main() {
         _ => vec![true, false, true, false],
     };
     for on in modes {
-        let conv = Conv::new(random_tensor(&wshape, 2), Some(random_values(oc, 3)), 1, 1)
-            .relu(true)
-            .winograd(on)
-            .winograd_block_bytes(block << 20)
-            .storing(DType::F32);
+        let conv = Conv::new(
+            random_tensor(&wshape, 2),
+            Some(random_values(oc, 3)),
+            1,
+            k / 2,
+        )
+        .relu(true)
+        .winograd(on)
+        .winograd_min_channels(1)
+        .winograd_block_bytes(block << 20)
+        .storing(DType::F32);
         let mut g = Graph::new();
         let xv = g.input("x", &x.shape, DType::F32);
         let y = g.add("conv", Op::new(conv), &[xv]).unwrap();
