@@ -169,13 +169,20 @@ fn half(t: &HostTensor) -> HostTensor {
 /// Within one f16 step of the reference (which sums the same f16 values in f32).
 #[test]
 fn winograd_with_f16_storage() {
-    let (ic, oc, dims) = (10, 14, [9, 7, 6]);
-    let x = half(&input(ic, &dims, 80));
-    let r = half(&input(oc, &dims, 81));
-    let op = conv(ic, oc, &[3, 3, 3], 1, 82)
+    // [9, 7, 6]: tiles one by one; [5, 6, 8]: whole rows as vec4s (ROWS).
+    for (i, dims) in [[9, 7, 6], [5, 6, 8]].into_iter().enumerate() {
+        check_f16(10, 14, dims, 80 + 3 * i as u64);
+    }
+}
+
+fn check_f16(ic: usize, oc: usize, dims: [usize; 3], seed: u64) {
+    let x = half(&input(ic, &dims, seed));
+    let r = half(&input(oc, &dims, seed + 1));
+    let op = conv(ic, oc, &[3, 3, 3], 1, seed + 2)
         .relu(true)
         .with_residual(true)
         .storing(DType::F16);
+    assert_eq!(op.gpu_winograd(&x.shape).unwrap().rows, dims[2] == 8);
     for ctx in [common::ctx(), common::plain_ctx()] {
         let (got, want) = common::run_both_on(ctx, Op::new(op.clone()), &[x.clone(), r.clone()]);
         assert_eq!(got.dtype(), DType::F16);
@@ -187,7 +194,10 @@ fn winograd_with_f16_storage() {
             assert!((a - b).abs() <= step + RTOL * max, "{a} vs {b}");
             differ += (a != b) as usize;
         }
-        println!("f16 winograd: {differ} of {} differ by one step", w.len());
+        println!(
+            "f16 winograd {dims:?}: {differ} of {} differ by one step",
+            w.len()
+        );
         assert!(differ * 20 < w.len(), "{differ} of {} differ", w.len());
     }
 }
