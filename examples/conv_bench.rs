@@ -33,7 +33,7 @@ fn main() {
     let (wshape, xshape) = if d == 1 {
         (vec![oc, ic, k, k], vec![ic, h, w])
     } else {
-        (vec![oc, ic, 3, 3, 3], vec![ic, d, h, w])
+        (vec![oc, ic, k, k, k], vec![ic, d, h, w])
     };
     let x = random_tensor(&xshape, 1);
     let modes: Vec<bool> = match std::env::var("MODES").as_deref() {

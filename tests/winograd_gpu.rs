@@ -1,8 +1,9 @@
 //! The GPU Winograd convolutions (src/ops/conv/winograd_gpu.rs) against the direct CPU
 //! reference, on both kernel families (subgroups, portable): F(4,4,2) 3D and F(4x4) 2D
 //! tiles on odd and round shapes, padding 0 and 1, residuals, several blocks of tiles
-//! (a partial last one, blocks that end inside a group of 4 tiles), input and output
-//! channels split over bindings, f16 storage.
+//! (blocks that end inside a row of tiles, a partial last one), input and output
+//! channels split over bindings, 3D rows read as vec4s, input-channel chunks of the
+//! subgroup GEMM, f16 storage.
 
 mod common;
 
@@ -54,22 +55,32 @@ fn check_both(label: &str, op: &Conv, ins: &[HostTensor]) {
 #[test]
 fn winograd_3d_matches_the_direct_reference() {
     // (ic, oc, dims, pad): odd dims (partial tiles on every axis), round ones, no padding,
-    // 40 and 160 channels (several (ξ, channel block) pairs a launch, input-channel
-    // chunks of the subgroup GEMM), an axis shorter than a tile.
+    // 40 channels (several (ξ, channel block) pairs a launch), an axis shorter than a
+    // tile; last axes of 8, 16 and 24 read as vec4 rows (ROWS: with 16 and 24 the rows'
+    // neighbours are inside the input).
     for (i, (ic, oc, dims, pad)) in [
         (5, 7, [17, 13, 5], 1),
         (8, 16, [16, 16, 8], 1),
         (3, 17, [4, 5, 3], 0),
         (40, 19, [5, 6, 8], 1),
         (16, 33, [9, 3, 2], 1),
+        (6, 5, [7, 5, 16], 1),
+        (9, 11, [5, 9, 24], 1),
     ]
     .into_iter()
     .enumerate()
     {
         let op = conv(ic, oc, &[3, 3, 3], pad, 10 + i as u64).relu(i % 2 == 0);
         let x = input(ic, &dims, 20 + i as u64);
+        let rows = op.gpu_winograd(&x.shape).unwrap().rows;
+        assert_eq!(rows, pad == 1 && dims[2] % 8 == 0, "{dims:?}");
         check_both(&format!("3d {ic}->{oc} {dims:?} p{pad}"), &op, &[x]);
     }
+    // A 1 x 3 x 3 kernel on a 3D input: the 2D tiles (1 x F(4x4)) over every depth.
+    let op = conv(7, 6, &[1, 3, 3], 1, 27);
+    let x = input(7, &[3, 9, 10], 28);
+    assert_eq!(op.gpu_winograd(&x.shape).unwrap().n_xi, 36);
+    check_both("3d k1x3x3", &op, &[x]);
 }
 
 #[test]
@@ -79,6 +90,9 @@ fn winograd_2d_and_one_tap_axes() {
         (16, 16, [24, 77], 1),
         (120, 3, [5, 8], 1),
         (7, 18, [6, 9], 0),
+        // Over 1024 input channels: the subgroup GEMM's weights come in two chunks of
+        // input channels, the second adding onto M.
+        (1030, 3, [5, 6], 1),
     ]
     .into_iter()
     .enumerate()
@@ -108,7 +122,8 @@ fn winograd_residual_and_many_blocks() {
     let plan = small.gpu_winograd(&x.shape).unwrap();
     assert_eq!((plan.block, plan.blocks()), (8, 6));
     check_both("3d residual, 6 blocks", &small, &[x.clone(), r.clone()]);
-    // A block size that leaves a partial last block (12 tiles: 48 = 4 x 12, then 2D).
+    // 2D, 48 tiles (6 x 8): blocks of 12 end inside a row of tiles; blocks of 20 leave
+    // a partial last one.
     let x2 = input(9, &[21, 30], 63);
     let op2 = conv(9, 10, &[3, 3], 1, 64).winograd_block_bytes(36 * 10 * 4 * 12);
     let plan = op2.gpu_winograd(&x2.shape).unwrap();
@@ -155,7 +170,7 @@ fn winograd_with_split_tensors() {
         .unwrap();
     g.output(y);
     let err = match sphere::graph::gpu::GpuExecutor::new(&ctx, g) {
-        Ok(_) => panic!("V of 16 MiB cannot be bound in 32 KiB"),
+        Ok(_) => panic!("a block's V of 243 KiB cannot be bound in 32 KiB"),
         Err(e) => e.to_string(),
     };
     assert!(err.contains("SPHERE_NO_WINOGRAD"), "{err}");
@@ -169,8 +184,8 @@ fn half(t: &HostTensor) -> HostTensor {
 /// Within one f16 step of the reference (which sums the same f16 values in f32).
 #[test]
 fn winograd_with_f16_storage() {
-    // [9, 7, 6]: tiles one by one; [5, 6, 8]: whole rows as vec4s (ROWS).
-    for (i, dims) in [[9, 7, 6], [5, 6, 8]].into_iter().enumerate() {
+    // [9, 7, 6]: tiles one by one; [5, 6, 16]: whole rows as vec4s (ROWS) of f16.
+    for (i, dims) in [[9, 7, 6], [5, 6, 16]].into_iter().enumerate() {
         check_f16(10, 14, dims, 80 + 3 * i as u64);
     }
 }
@@ -182,7 +197,7 @@ fn check_f16(ic: usize, oc: usize, dims: [usize; 3], seed: u64) {
         .relu(true)
         .with_residual(true)
         .storing(DType::F16);
-    assert_eq!(op.gpu_winograd(&x.shape).unwrap().rows, dims[2] == 8);
+    assert_eq!(op.gpu_winograd(&x.shape).unwrap().rows, dims[2] == 16);
     for ctx in [common::ctx(), common::plain_ctx()] {
         let (got, want) = common::run_both_on(ctx, Op::new(op.clone()), &[x.clone(), r.clone()]);
         assert_eq!(got.dtype(), DType::F16);

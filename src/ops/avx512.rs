@@ -1,11 +1,12 @@
-//! An AVX-512 single-precision GEMM for the cpu backend's Winograd products (one
-//! `M_ξ = U_ξ V_ξ` per transformed position, ops/winograd.rs).
+//! An AVX-512 single-precision GEMM for the cpu backend: the Winograd products (one
+//! `M_ξ = U_ξ V_ξ` per transformed position, ops/winograd.rs) and `fast::sgemm` (1x1
+//! and im2col convolutions, matmuls).
 //!
 //! Why not `matrixmultiply` there: a Winograd block is 144 small GEMMs (128 x 128 times
 //! 128 x ~220 at `full`), and each call packs both operands and splits itself over the
 //! threads. Here each call is single-threaded and reads its operands in place (the
 //! transformed values' rows are already contiguous along the tiles), and the callers
-//! split the 144 products over the threads instead. The kernel keeps an 8 x 32 block of
+//! split the work over the threads instead (by ξ, by column panels or by rows). The kernel keeps an 8 x 32 block of
 //! C in 16 zmm registers: per step of K, two loads of B's row, 8 broadcasts of A's
 //! column and 16 FMAs. Masked loads and stores cover the last columns.
 //!
@@ -49,7 +50,6 @@ pub fn sgemm(
     c: &mut [f32],
     ldc: usize,
 ) {
-    assert!(available(), "avx512::sgemm needs AVX-512F");
     if m == 0 || n == 0 {
         return;
     }
@@ -57,13 +57,42 @@ pub fn sgemm(
     assert!(k == 0 || b.len() >= (k - 1) * ldb + n, "B too short");
     assert!(c.len() >= (m - 1) * ldc + n, "C too short");
     assert!(ldb >= n && ldc >= n, "row strides shorter than the rows");
-    #[cfg(target_arch = "x86_64")]
-    // SAFETY: AVX-512F is present (asserted); the slices hold every element the kernel
-    // addresses (asserted above: rows of A of k values, k rows of B and m rows of C of n
-    // values at their strides; masked lanes are never touched).
-    unsafe {
-        kernel::sgemm(m, k, n, a.as_ptr(), b.as_ptr(), ldb, c.as_mut_ptr(), ldc)
+    // SAFETY: the slices hold every element addressed (asserted above: m rows of A of k
+    // values, k rows of B and m rows of C of n values at their strides), and `c` is
+    // borrowed mutably, so nothing else touches those elements.
+    unsafe { sgemm_raw(m, k, n, a.as_ptr(), b.as_ptr(), ldb, c.as_mut_ptr(), ldc) }
+}
+
+/// [`sgemm`] on raw pointers, for callers whose threads write disjoint parts of one C
+/// (a slice per part would overlap the others' rows or columns).
+///
+/// # Safety
+/// `a` must hold `m * k` readable values; `b` the values `kk * ldb + j` and `c` the
+/// values `i * ldc + j` for `kk < k`, `i < m`, `j < n`, with `ldb, ldc >= n`; nothing
+/// else may read or write those elements of `c` during the call. Panics where
+/// [`available`] is false.
+#[allow(clippy::too_many_arguments)]
+pub unsafe fn sgemm_raw(
+    m: usize,
+    k: usize,
+    n: usize,
+    a: *const f32,
+    b: *const f32,
+    ldb: usize,
+    c: *mut f32,
+    ldc: usize,
+) {
+    assert!(available(), "avx512::sgemm needs AVX-512F");
+    if m == 0 || n == 0 {
+        return;
     }
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: AVX-512F is present (asserted); the caller guarantees the extents.
+    unsafe {
+        kernel::sgemm(m, k, n, a, b, ldb, c, ldc)
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (k, a, b, ldb, c, ldc);
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -136,7 +165,9 @@ mod kernel {
         for kk in 0..k {
             let row = b.add(kk * ldb);
             let b0 = _mm512_maskz_loadu_ps(m0, row);
-            let b1 = _mm512_maskz_loadu_ps(m1, row.add(16));
+            // The second half's address may lie past B when its mask is empty (masked
+            // lanes are never read): wrapping, not `add`.
+            let b1 = _mm512_maskz_loadu_ps(m1, row.wrapping_add(16));
             for r in 0..R {
                 let av = _mm512_set1_ps(*a.add(r * k + kk));
                 lo[r] = _mm512_fmadd_ps(av, b0, lo[r]);
@@ -145,7 +176,7 @@ mod kernel {
         }
         for r in 0..R {
             _mm512_mask_storeu_ps(c.add(r * ldc), m0, lo[r]);
-            _mm512_mask_storeu_ps(c.add(r * ldc + 16), m1, hi[r]);
+            _mm512_mask_storeu_ps(c.wrapping_add(r * ldc + 16), m1, hi[r]);
         }
     }
 }

@@ -1,6 +1,6 @@
 //! The cpu backend's fast path: convolutions (Winograd where it applies, see
-//! `winograd`, else im2col in chunks) and matrix products
-//! through a SIMD GEMM (`matrixmultiply`, threaded). The plain references in each op
+//! `winograd`, else im2col in chunks) and matrix products through a SIMD GEMM (the
+//! AVX-512 kernel of `avx512` where the CPU has it, else `matrixmultiply`, threaded). The plain references in each op
 //! module stay the test oracle; tests/fast_cpu.rs checks this path against them.
 
 use std::ops::Range;
@@ -72,30 +72,47 @@ const CHUNK_VALUES: usize = 4 << 20;
 /// narrow products, by rows), each part on the kernel of ops/avx512.rs; else
 /// `matrixmultiply`, threaded inside.
 pub(crate) fn sgemm(m: usize, k: usize, n: usize, a: &[f32], b: &[f32], c: &mut [f32], ldc: usize) {
-    if !super::avx512::available() || m == 0 || n == 0 {
+    if !super::avx512::available() || m == 0 || n == 0 || k == 0 {
         return sgemm_strided(m, k, n, a, b, (n, 1), c, ldc);
     }
     assert!(a.len() >= m * k && b.len() >= k * n && c.len() >= (m - 1) * ldc + n);
-    let c_len = c.len();
+    let (a_ptr, b_ptr) = (a.as_ptr() as usize, b.as_ptr() as usize);
     let c_ptr = SendPtr(c.as_mut_ptr());
     let panels = n.div_ceil(32);
     if panels >= threads() {
         par_ranges(panels, |ps| {
             let cols = ps.start * 32..(ps.end * 32).min(n);
-            // SAFETY: this part writes only columns `cols` of C's m rows, which no
-            // other part touches; the slice from its first column lies inside `c`.
-            let cp = unsafe {
-                std::slice::from_raw_parts_mut(c_ptr.get().add(cols.start), c_len - cols.start)
-            };
-            super::avx512::sgemm(m, k, cols.len(), a, &b[cols.start..], n, cp, ldc);
+            // SAFETY: A, B and C hold the extents (asserted); this part writes only
+            // columns `cols` of C's m rows, which no other part touches.
+            unsafe {
+                super::avx512::sgemm_raw(
+                    m,
+                    k,
+                    cols.len(),
+                    a_ptr as *const f32,
+                    (b_ptr as *const f32).add(cols.start),
+                    n,
+                    c_ptr.get().add(cols.start),
+                    ldc,
+                )
+            }
         });
     } else {
         par_ranges(m.div_ceil(8), |rs| {
             let rows = rs.start * 8..(rs.end * 8).min(m);
-            let at = rows.start * ldc;
-            // SAFETY: this part writes only rows `rows` of C, which no other part touches.
-            let cp = unsafe { std::slice::from_raw_parts_mut(c_ptr.get().add(at), c_len - at) };
-            super::avx512::sgemm(rows.len(), k, n, &a[rows.start * k..], b, n, cp, ldc);
+            // SAFETY: as above; this part writes only rows `rows` of C.
+            unsafe {
+                super::avx512::sgemm_raw(
+                    rows.len(),
+                    k,
+                    n,
+                    (a_ptr as *const f32).add(rows.start * k),
+                    b_ptr as *const f32,
+                    n,
+                    c_ptr.get().add(rows.start * ldc),
+                    ldc,
+                )
+            }
         });
     }
 }

@@ -13,8 +13,8 @@
 //!
 //! V and M are the op's two f32 scratch outputs (live during the node only), one block
 //! of tiles each: `block_bytes` bounds the larger, so the transforms stay in f32 and the
-//! planned memory grows by at most twice that. Unlike the cpu backend, the GPU path
-//! writes V and M out between the kernels: a kernel that kept them in workgroup memory
+//! planned memory grows by about twice that (a block has at least 4 tiles). The three
+//! kernels pass V and M through memory: a kernel that kept them in workgroup memory
 //! would have to hold all 144 ξ of its tiles for the output transform.
 
 use std::sync::Arc;
@@ -57,7 +57,7 @@ pub struct Plan {
 
 impl Plan {
     /// The plan for `g` with blocks of at most `block_bytes` of V or M, or `None` where
-    /// the kernels do not apply: the 3x3x3 and 3x3 stride-1 convolutions
+    /// the kernels do not apply: the 3x3x3, 3x3 and 1x3x3 stride-1 convolutions
     /// ([`winograd::axes`] gives F(4,4,2) and 1 x F(4x4) for them), whatever the
     /// padding, with at least `min_channels` input and output channels.
     pub fn new(g: &Geom, block_bytes: usize, min_channels: usize) -> Option<Self> {
