@@ -52,9 +52,9 @@ pub struct Conv {
     /// Whether the convolutions Winograd applies to run it (both backends; on unless
     /// `SPHERE_NO_WINOGRAD` is set when the op is made).
     pub winograd: bool,
-    /// The GPU Winograd path's bound on one block's transformed values
-    /// ([`winograd_gpu::BLOCK_BYTES`]).
-    pub winograd_block_bytes: usize,
+    /// The GPU Winograd path's bound on one block's transformed values; `None`: the
+    /// default for the output's dtype ([`winograd_gpu::block_bytes`]).
+    pub winograd_block_bytes: Option<usize>,
     /// The fewest input and output channels for which the GPU runs Winograd
     /// ([`winograd_gpu::MIN_CHANNELS`]; the cpu backend runs it at any count).
     pub winograd_min_channels: usize,
@@ -102,7 +102,7 @@ impl Conv {
             residual: false,
             out: DType::F32,
             winograd: super::winograd::enabled(),
-            winograd_block_bytes: winograd_gpu::BLOCK_BYTES,
+            winograd_block_bytes: None,
             winograd_min_channels: winograd_gpu::MIN_CHANNELS,
             winograd_weights: Default::default(),
         }
@@ -132,7 +132,7 @@ impl Conv {
     }
     /// Bounds the GPU Winograd path's blocks of transformed values to `bytes`.
     pub fn winograd_block_bytes(mut self, bytes: usize) -> Self {
-        self.winograd_block_bytes = bytes;
+        self.winograd_block_bytes = Some(bytes);
         self
     }
 

@@ -26,9 +26,25 @@ use super::{Conv, Geom};
 use crate::ops::launch::{unused, Bind, Launch, TensorDesc, WORKGROUP_SIZE};
 use crate::ops::winograd::{self, Axis, F1, F2, F4};
 use crate::ops::{op_err, Launches};
+use crate::tensor::DType;
 
-/// The default bound of one block's V or M (f32 bytes).
+/// The default bound of one block's V or M (f32 bytes) for an f32 output: llvmpipe pays
+/// about 0.5 ms a dispatch, and 64 MiB blocks measured fastest (a 128-channel
+/// full-resolution conv: 4 MiB 16.0 s, 16 MiB 5.0-5.2 s, 32 MiB 4.3-5.0 s, 64 MiB 3.7 s).
 pub const BLOCK_BYTES: usize = 64 << 20;
+
+/// The default bound for an f16 output (`--precision f16`, chosen to save memory): a
+/// quarter, 96 MiB less planned memory for some speed.
+pub const BLOCK_BYTES_F16: usize = 16 << 20;
+
+/// The default block bound for an output of `dtype`.
+pub fn block_bytes(dtype: DType) -> usize {
+    if dtype == DType::F16 {
+        BLOCK_BYTES_F16
+    } else {
+        BLOCK_BYTES
+    }
+}
 
 /// The fewest input and output channels for which the GPU runs Winograd by default. On
 /// llvmpipe a 3D tile costs about 1.2 µs per input channel (input transform), 0.9 µs
@@ -192,9 +208,15 @@ impl Conv {
         }
         Plan::new(
             &self.geom(x).ok()?,
-            self.winograd_block_bytes,
+            self.block_bytes(),
             self.winograd_min_channels,
         )
+    }
+
+    /// This op's bound on a block of transformed values.
+    fn block_bytes(&self) -> usize {
+        self.winograd_block_bytes
+            .unwrap_or_else(|| block_bytes(self.out))
     }
 
     /// The transformed weights `U[ξ][oc][ic]` (cached, shared with the cpu backend).
@@ -247,7 +269,7 @@ impl Conv {
     fn gemm4_groups(&self, g: &Geom, plan: &Plan) -> Vec<(usize, usize, Bind)> {
         let u = self.transformed(g, plan);
         let oc4 = g.oc.div_ceil(4) * 4;
-        let per_xi = (self.winograd_block_bytes / (g.ic * oc4 * 4)).max(1);
+        let per_xi = (self.block_bytes() / (g.ic * oc4 * 4)).max(1);
         let mut groups = Vec::new();
         for xi0 in (0..plan.n_xi).step_by(per_xi) {
             let n = per_xi.min(plan.n_xi - xi0);
