@@ -235,21 +235,14 @@ fn winograd_can_be_turned_off() {
     let strided =
         Conv::new(random_tensor(&[7, 5, 3, 3, 3], 92), None, 2, 1).winograd_min_channels(1);
     assert!(strided.gpu_winograd(&x.shape).is_none());
-    // Blocks of at most 64 MiB of V or M, 16 MiB with an f16 output (128 channels:
-    // 73,728 bytes a tile).
+    // Blocks of at most 16 MiB of V or M (128 channels: 73,728 bytes a tile), or the
+    // op's own bound.
     let big = Conv::new(random_tensor(&[128, 128, 3, 3, 3], 95), None, 1, 1);
     let shape = [128, 64, 64, 16];
-    assert_eq!(big.gpu_winograd(&shape).unwrap().block, 908);
-    let big16 = big.clone().storing(DType::F16);
-    assert_eq!(big16.gpu_winograd(&shape).unwrap().block, 224);
-    assert_eq!(
-        big16
-            .winograd_block_bytes(1 << 20)
-            .gpu_winograd(&shape)
-            .unwrap()
-            .block,
-        12
-    );
+    let block = |c: Conv| c.gpu_winograd(&shape).unwrap().block;
+    assert_eq!(block(big.clone()), 224);
+    assert_eq!(block(big.clone().winograd_block_bytes(1 << 20)), 12);
+    assert_eq!(block(big.winograd_block_bytes(64 << 20)), 908);
     let w = |ic, oc| Conv::new(random_tensor(&[oc, ic, 3, 3, 3], 93), None, 1, 1);
     let x64 = [64, 4, 4, 4];
     assert!(w(64, 64).gpu_winograd(&x64).is_some());

@@ -53,7 +53,7 @@ pub struct Conv {
     /// `SPHERE_NO_WINOGRAD` is set when the op is made).
     pub winograd: bool,
     /// The GPU Winograd path's bound on one block's transformed values; `None`: the
-    /// default for the output's dtype ([`winograd_gpu::block_bytes`]).
+    /// default ([`winograd_gpu::BLOCK_BYTES`]).
     pub winograd_block_bytes: Option<usize>,
     /// The fewest input and output channels for which the GPU runs Winograd
     /// ([`winograd_gpu::MIN_CHANNELS`]; the cpu backend runs it at any count).

@@ -12,7 +12,7 @@
 //!   launch per output part.
 //!
 //! V and M are the op's two f32 scratch outputs (live during the node only), one block
-//! of tiles each: `block_bytes` bounds the larger, so the transforms stay in f32 and the
+//! of tiles each: [`BLOCK_BYTES`] (or the op's override) bounds the larger, so the transforms stay in f32 and the
 //! planned memory grows by about twice that (a block has at least 4 tiles). The three
 //! kernels pass V and M through memory: a kernel that kept them in workgroup memory
 //! would have to hold all 144 ξ of its tiles for the output transform.
@@ -26,25 +26,13 @@ use super::{Conv, Geom};
 use crate::ops::launch::{unused, Bind, Launch, TensorDesc, WORKGROUP_SIZE};
 use crate::ops::winograd::{self, Axis, F1, F2, F4};
 use crate::ops::{op_err, Launches};
-use crate::tensor::DType;
 
-/// The default bound of one block's V or M (f32 bytes) for an f32 output: llvmpipe pays
-/// about 0.5 ms a dispatch, and 64 MiB blocks measured fastest (a 128-channel
-/// full-resolution conv: 4 MiB 16.0 s, 16 MiB 5.0-5.2 s, 32 MiB 4.3-5.0 s, 64 MiB 3.7 s).
-pub const BLOCK_BYTES: usize = 64 << 20;
-
-/// The default bound for an f16 output (`--precision f16`, chosen to save memory): a
-/// quarter, 96 MiB less planned memory for some speed.
-pub const BLOCK_BYTES_F16: usize = 16 << 20;
-
-/// The default block bound for an output of `dtype`.
-pub fn block_bytes(dtype: DType) -> usize {
-    if dtype == DType::F16 {
-        BLOCK_BYTES_F16
-    } else {
-        BLOCK_BYTES
-    }
-}
+/// The default bound of one block's V or M (f32 bytes). llvmpipe pays about 0.5 ms a
+/// dispatch, so small blocks cost time: one 128-channel full-resolution conv alone took
+/// 16.0 s with 4 MiB blocks, 5.0-5.2 s with 16 MiB and 3.7 s with 64 MiB. In the whole
+/// `full` network, though, 16 MiB blocks measured no slower (voxel branch 18.4-20.7 s
+/// against 21.3-22.7 s with 64 MiB, two alternating pairs) and plan 49 MiB less.
+pub const BLOCK_BYTES: usize = 16 << 20;
 
 /// The fewest input and output channels for which the GPU runs Winograd by default. On
 /// llvmpipe a 3D tile costs about 1.2 µs per input channel (input transform), 0.9 µs
@@ -215,8 +203,7 @@ impl Conv {
 
     /// This op's bound on a block of transformed values.
     fn block_bytes(&self) -> usize {
-        self.winograd_block_bytes
-            .unwrap_or_else(|| block_bytes(self.out))
+        self.winograd_block_bytes.unwrap_or(BLOCK_BYTES)
     }
 
     /// The transformed weights `U[ξ][oc][ic]` (cached, shared with the cpu backend).
