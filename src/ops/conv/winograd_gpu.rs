@@ -12,10 +12,11 @@
 //!   launch per output part.
 //!
 //! V and M are the op's two f32 scratch outputs (live during the node only), one block
-//! of tiles each: [`BLOCK_BYTES`] (or the op's override) bounds the larger, so the transforms stay in f32 and the
-//! planned memory grows by about twice that (a block has at least 4 tiles). The three
-//! kernels pass V and M through memory: a kernel that kept them in workgroup memory
-//! would have to hold all 144 ξ of its tiles for the output transform.
+//! of tiles each: [`BLOCK_BYTES`] (or the op's override) bounds the larger, so the
+//! transforms stay in f32 and the planned memory grows by about twice that (a block has
+//! at least 4 tiles). The three kernels pass V and M through memory: a kernel that kept
+//! them in workgroup memory would have to hold all 144 ξ of its tiles for the output
+//! transform.
 
 use std::sync::Arc;
 
