@@ -1,7 +1,10 @@
 // The 16 x 4 accumulator block of the subgroup kernels (conv_tiled.wgsl,
 // winograd_gemm.wgsl): 16 output channels x 4 outputs a thread, the 16 weights of a
-// step loaded by lanes 0..7 (channels lane and 8 + lane) and shared by
-// subgroupBroadcast.
+// step loaded by lanes 0..7 (channels lane and 8 + lane) from the uniform array `w`
+// (binding 2 of both kernels) and shared by subgroupBroadcast.
+
+// The weights of the launch: 16 output channels a step, 64 KiB.
+@group(0) @binding(2) var<uniform> w: array<vec4<f32>, 4096>;
 
 // The 16 accumulator rows (output channels) x 4 columns (outputs along the last axis),
 // a struct passed by value so that it stays in registers.
@@ -37,4 +40,10 @@ fn tap(acc_in: Acc, xv: vec4<f32>, wl: f32, wh: f32) -> Acc {
     acc.a14 += subgroupBroadcast(wh, 6u) * xv;
     acc.a15 += subgroupBroadcast(wh, 7u) * xv;
     return acc;
+}
+
+// This lane's weights of tap `i` of the chunk: channel lane%8 (wl) and 8 + lane%8 (wh).
+fn weights(i: u32, lane: u32) -> vec2<f32> {
+    let wi = i * 16u + (lane & 7u);
+    return vec2<f32>(w[wi >> 2u][wi & 3u], w[(wi >> 2u) + 2u][wi & 3u]);
 }

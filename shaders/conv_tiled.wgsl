@@ -37,7 +37,7 @@ struct Params {
 
 @group(0) @binding(0) var<uniform> params: Params;
 @group(0) @binding(1) var<storage, read> x: array<XT>;
-@group(0) @binding(2) var<uniform> w: array<vec4<f32>, 4096>;
+// Binding 2: the uniform weight array `w` (conv_acc.wgsl).
 @group(0) @binding(3) var<storage, read> bias: array<f32>;
 @group(0) @binding(4) var<storage, read> res: array<RT>;
 @group(0) @binding(5) var<storage, read_write> y: array<YT>;
@@ -49,12 +49,6 @@ struct Params {
 // main_k3s1: input rows start on multiples of 4, padding 1 and output width = input
 // width, so a thread's 4 central inputs are one aligned vec4.
 override ALIGNED: bool = false;
-
-// This lane's weights of tap `i` of the chunk: channel lane%8 (wl) and 8 + lane%8 (wh).
-fn weights(i: u32, lane: u32) -> vec2<f32> {
-    let wi = i * 16u + (lane & 7u);
-    return vec2<f32>(w[wi >> 2u][wi & 3u], w[(wi >> 2u) + 2u][wi & 3u]);
-}
 
 // A thread's channel block (first channel, first weight tap) and output position,
 // clamped for threads past the last position (they still supply weights to the others).

@@ -20,14 +20,8 @@ struct Params {
 // The Params words, read through `uniform_words` (common.wgsl): see there why.
 @group(0) @binding(0) var<uniform> words: array<vec4<u32>, 3>;
 @group(0) @binding(1) var<storage, read> v: array<vec4<f32>>;     // [ξ, ic, stride]
-@group(0) @binding(2) var<uniform> w: array<vec4<f32>, 4096>;
+// Binding 2: the uniform weight array `w` (conv_acc.wgsl).
 @group(0) @binding(3) var<storage, read_write> m: array<vec4<f32>>; // [ξ, oc, stride]
-
-// This lane's weights of tap `i` of the chunk: channel lane%8 (wl) and 8 + lane%8 (wh).
-fn weights(i: u32, lane: u32) -> vec2<f32> {
-    let wi = i * 16u + (lane & 7u);
-    return vec2<f32>(w[wi >> 2u][wi & 3u], w[(wi >> 2u) + 2u][wi & 3u]);
-}
 
 fn read_params(o: u32) -> Params {
     let a = words[o];

@@ -117,15 +117,16 @@ pub(crate) fn sgemm(m: usize, k: usize, n: usize, a: &[f32], b: &[f32], c: &mut 
     }
 }
 
-/// A raw pointer the scoped threads write disjoint parts of a buffer through.
+/// A raw pointer the scoped threads write disjoint parts of a buffer through (here and
+/// in the Winograd transforms).
 #[derive(Clone, Copy)]
-struct SendPtr(*mut f32);
+pub(super) struct SendPtr(pub(super) *mut f32);
 // SAFETY: used only for writes to disjoint elements, joined before the buffer is read.
 unsafe impl Send for SendPtr {}
 // SAFETY: as above; the workers share the pointer, never an element.
 unsafe impl Sync for SendPtr {}
 impl SendPtr {
-    fn get(self) -> *mut f32 {
+    pub(super) fn get(self) -> *mut f32 {
         self.0
     }
 }

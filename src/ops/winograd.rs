@@ -22,7 +22,7 @@
 //! transform with the conv's epilogue.
 
 use super::conv::{Conv, Geom};
-use super::fast;
+use super::fast::{self, SendPtr};
 use crate::tensor::HostTensor;
 
 /// Environment variable that turns the Winograd path off (both backends), for A/B runs.
@@ -423,19 +423,6 @@ pub fn conv(
         first = last;
     }
     HostTensor::f32(&out_shape, y)
-}
-
-/// A raw pointer the scoped threads write disjoint ranges through.
-#[derive(Clone, Copy)]
-struct SendPtr(*mut f32);
-// SAFETY: used only for writes to disjoint ranges, joined before the buffer is read.
-unsafe impl Send for SendPtr {}
-// SAFETY: as above; the workers share the pointer, never the same element.
-unsafe impl Sync for SendPtr {}
-impl SendPtr {
-    fn get(self) -> *mut f32 {
-        self.0
-    }
 }
 
 /// Per-thread buffers of the run transforms.
