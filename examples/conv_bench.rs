@@ -1,7 +1,8 @@
 //! Times one convolution node on the GPU: `cargo run --release --example conv_bench --
 //! IC OC D H W [BLOCK_MIB]` (a 3x3x3 conv, padding 1; D = 1 for a 3x3 2D conv; `K1=1`:
 //! a 1x1 conv), with Winograd on (blocks of BLOCK_MIB MiB) and off, in one process
-//! (`MODES=on`: on only; `NO_SUBGROUPS=1`: the portable kernels).
+//! (`MODES=on`: on only; `NO_SUBGROUPS=1`: the portable kernels; `STRIDE=2`: stride 2,
+//! where Winograd does not apply).
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -36,6 +37,7 @@ fn main() {
         (vec![oc, ic, k, k, k], vec![ic, d, h, w])
     };
     let x = random_tensor(&xshape, 1);
+    let stride: usize = std::env::var("STRIDE").map_or(1, |s| s.parse().expect("a stride"));
     let modes: Vec<bool> = match std::env::var("MODES").as_deref() {
         Ok("on") => vec![true, true],
         _ => vec![true, false, true, false],
@@ -44,7 +46,7 @@ fn main() {
         let conv = Conv::new(
             random_tensor(&wshape, 2),
             Some(random_values(oc, 3)),
-            1,
+            stride,
             k / 2,
         )
         .relu(true)
@@ -61,8 +63,9 @@ fn main() {
         ex.run(&[(xv, &x)]).unwrap();
         let t = Instant::now();
         ex.run(&[(xv, &x)]).unwrap();
+        let node_ms = ex.profile().map_or(f64::NAN, |p| p.total_seconds() * 1e3);
         println!(
-            "winograd {on}: {:.1} ms ({n} dispatches)",
+            "winograd {on}: {:.1} ms, node {node_ms:.1} ms ({n} dispatches)",
             t.elapsed().as_secs_f64() * 1e3
         );
     }

@@ -24,6 +24,8 @@
 #dtype RT 4
 #dtype YT 5
 #dtype X4T 6
+#dtype Y4T 8
+#dtype R4T 9
 
 struct Params {
     g: ConvGeom,
@@ -45,10 +47,15 @@ struct Params {
 @group(0) @binding(6) var<storage, read> x4: array<vec4<X4T>>;
 // Partial sums of one block of 16 channels when `partial` (an f16 output).
 @group(0) @binding(7) var<storage, read_write> part: array<f32>;
+// The output and the residual again, as vec4s, for OUT4.
+@group(0) @binding(8) var<storage, read_write> y4: array<vec4<Y4T>>;
+@group(0) @binding(9) var<storage, read> res4: array<vec4<R4T>>;
 
 // main_k3s1: input rows start on multiples of 4, padding 1 and output width = input
 // width, so a thread's 4 central inputs are one aligned vec4.
 override ALIGNED: bool = false;
+// Output rows of a multiple of 4: a thread's 4 outputs are one aligned vec4 (y4, res4).
+override OUT4: bool = false;
 
 // A thread's channel block (first channel, first weight tap) and output position,
 // clamped for threads past the last position (they still supply weights to the others).
@@ -117,6 +124,58 @@ fn store(p: Pos, acc: Acc) {
     }
 }
 
+// This lane's biases of its block, channels lane % 8 and 8 + lane % 8 (for broadcast:
+// every lane of the subgroup calls it).
+fn block_bias(p: Pos, lane: u32) -> vec2<f32> {
+    let last = params.g.oc - 1u;
+    return vec2<f32>(bias[min(p.oc0 + (lane & 7u), last)], bias[min(p.oc0 + 8u + (lane & 7u), last)]);
+}
+
+// Output channel p.oc0 + o of an OUT4 thread: one vec4 load and store each.
+fn out4(p: Pos, o: u32, acc: vec4<f32>, b: f32) {
+    let oc = p.oc0 + o;
+    if (oc >= params.g.oc) { return; }
+    let plane = params.g.od * params.g.oh * params.g.ow;
+    let idx = (oc * plane + (p.oz * params.g.oh + p.oy) * params.g.ow + p.x0) / 4u;
+    var v = acc;
+    if (params.accumulate != 0u) { v += vec4<f32>(y4[idx]); }
+    if (params.epilogue != 0u) {
+        v += b;
+        if (params.residual != 0u) { v += vec4<f32>(res4[idx]); }
+        if (params.relu != 0u) { v = max(v, vec4<f32>(0.0)); }
+    }
+    y4[idx] = vec4<Y4T>(v);
+}
+
+// store() for OUT4: vec4 loads and stores, the biases loaded by 8 lanes and broadcast
+// (on llvmpipe each storage access is a loop over the lanes). Every lane calls it.
+fn store_aligned(p: Pos, acc: Acc, lane: u32) {
+    let bv = block_bias(p, lane);
+    let bl = bv.x;
+    let bh = bv.y;
+    let b = array<f32, 16>(subgroupBroadcast(bl, 0u), subgroupBroadcast(bl, 1u),
+        subgroupBroadcast(bl, 2u), subgroupBroadcast(bl, 3u), subgroupBroadcast(bl, 4u),
+        subgroupBroadcast(bl, 5u), subgroupBroadcast(bl, 6u), subgroupBroadcast(bl, 7u),
+        subgroupBroadcast(bh, 0u), subgroupBroadcast(bh, 1u), subgroupBroadcast(bh, 2u),
+        subgroupBroadcast(bh, 3u), subgroupBroadcast(bh, 4u), subgroupBroadcast(bh, 5u),
+        subgroupBroadcast(bh, 6u), subgroupBroadcast(bh, 7u));
+    if (!p.live) { return; }
+    out4(p, 0u, acc.a0, b[0]); out4(p, 1u, acc.a1, b[1]); out4(p, 2u, acc.a2, b[2]);
+    out4(p, 3u, acc.a3, b[3]); out4(p, 4u, acc.a4, b[4]); out4(p, 5u, acc.a5, b[5]);
+    out4(p, 6u, acc.a6, b[6]); out4(p, 7u, acc.a7, b[7]); out4(p, 8u, acc.a8, b[8]);
+    out4(p, 9u, acc.a9, b[9]); out4(p, 10u, acc.a10, b[10]); out4(p, 11u, acc.a11, b[11]);
+    out4(p, 12u, acc.a12, b[12]); out4(p, 13u, acc.a13, b[13]); out4(p, 14u, acc.a14, b[14]);
+    out4(p, 15u, acc.a15, b[15]);
+}
+
+// store_aligned() where it applies, else store(). Every lane calls it.
+fn store_any(p: Pos, acc: Acc, lane: u32) {
+    // An f16 output steps through the f32 scratch `part` except in a launch that
+    // neither reads nor writes it (the only launch of its blocks).
+    let direct = params.partial == 0u || (params.accumulate == 0u && params.epilogue != 0u);
+    if (OUT4 && direct) { store_aligned(p, acc, lane); } else { store(p, acc); }
+}
+
 // Any kernel size, stride and padding.
 @compute @workgroup_size(WG)
 fn main(th: Thread, @builtin(subgroup_invocation_id) lane: u32) {
@@ -141,7 +200,7 @@ fn main(th: Thread, @builtin(subgroup_invocation_id) lane: u32) {
             }
         }
     }
-    store(p, acc);
+    store_any(p, acc, lane);
 }
 
 // Kernel width 3, stride 1 along the last axis: the 6 input values of a row serve all
@@ -180,7 +239,49 @@ fn main_k3s1(th: Thread, @builtin(subgroup_invocation_id) lane: u32) {
             }
         }
     }
-    store(p, acc);
+    store_any(p, acc, lane);
+}
+
+// Kernel width 3, stride 2 along the last axis: the 9 input values of a row serve all
+// three taps (9 loads instead of 12; with ALIGNED one value and two vec4s), and the
+// three taps run in one iteration.
+@compute @workgroup_size(WG)
+fn main_k3s2(th: Thread, @builtin(subgroup_invocation_id) lane: u32) {
+    let t = thread_id(th);
+    // Whole workgroups past the last block leave (uniform over the workgroup).
+    if (t >= params.blocks * params.per_block) { return; }
+    let p = position(t);
+    var acc = zero_acc();
+    let i0 = i32(p.x0 * 2u) - i32(params.g.pw);
+    for (var ci = 0u; ci < params.g.ic; ci++) {
+        for (var a = 0u; a < params.g.kd; a++) {
+            let iz = i32(p.oz * params.g.sd + a) - i32(params.g.pd);
+            for (var b = 0u; b < params.g.kh; b++) {
+                let row = input_row(ci, iz, i32(p.oy * params.g.sh + b) - i32(params.g.ph));
+                let wrow = ((ci * params.g.kd + a) * params.g.kh + b) * 3u;
+                // Inputs i0 .. i0 + 8: first (i0), lo (i0 + 1 .. i0 + 4), hi (i0 + 5 .. i0 + 8).
+                let first = x_at(row, i0);
+                var lo: vec4<f32>;
+                var hi: vec4<f32>;
+                if (ALIGNED) {
+                    // Padding 1: i0 + 1 = 2 x0, a multiple of 8 inside the row.
+                    let v = (row.x + 2u * p.x0) / 4u;
+                    lo = select(vec4<f32>(0.0), vec4<f32>(x4[v]), row.y != 0u);
+                    hi = select(vec4<f32>(0.0), vec4<f32>(x4[v + 1u]), row.y != 0u);
+                } else {
+                    lo = vec4<f32>(x_at(row, i0 + 1), x_at(row, i0 + 2), x_at(row, i0 + 3), x_at(row, i0 + 4));
+                    hi = vec4<f32>(x_at(row, i0 + 5), x_at(row, i0 + 6), x_at(row, i0 + 7), x_at(row, i0 + 8));
+                }
+                let w0 = weights(p.wbase + wrow, lane);
+                let w1 = weights(p.wbase + wrow + 1u, lane);
+                let w2 = weights(p.wbase + wrow + 2u, lane);
+                acc = tap(tap(tap(acc, vec4<f32>(first, lo.y, lo.w, hi.y), w0.x, w0.y),
+                              vec4<f32>(lo.x, lo.z, hi.x, hi.z), w1.x, w1.y),
+                          vec4<f32>(lo.y, lo.w, hi.y, hi.w), w2.x, w2.y);
+            }
+        }
+    }
+    store_any(p, acc, lane);
 }
 
 // 1x1 kernel, no padding, any stride; with stride 1 the op flattens the spatial axes
@@ -197,17 +298,34 @@ fn main_k1(th: Thread, @builtin(subgroup_invocation_id) lane: u32) {
     let offset = (p.oz * params.g.sd * params.g.ih + p.oy * params.g.sh) * params.g.iw;
     let i0 = i32(p.x0 * params.g.sw);
     let sw = i32(params.g.sw);
-    for (var ci = 0u; ci < params.g.ic; ci++) {
-        let row = vec2<u32>((params.ic0 + ci) * plane + offset, 1u);
-        var xv: vec4<f32>;
-        if (ALIGNED) {
-            xv = vec4<f32>(x4[(row.x + p.x0) / 4u]);
-        } else {
-            xv = vec4<f32>(x_at(row, i0), x_at(row, i0 + sw), x_at(row, i0 + 2 * sw),
-                           x_at(row, i0 + 3 * sw));
-        }
-        let wv = weights(p.wbase + ci, lane);
-        acc = tap(acc, xv, wv.x, wv.y);
+    // Four input channels an iteration: llvmpipe writes a loop-carried variable back
+    // under the execution mask at every iteration (64 accumulators: loads, blends and
+    // stores), so taps within one iteration are much cheaper than iterations.
+    let ic4 = params.g.ic & ~3u;
+    for (var ci = 0u; ci < ic4; ci += 4u) {
+        let w0 = weights(p.wbase + ci, lane);
+        let w1 = weights(p.wbase + ci + 1u, lane);
+        let w2 = weights(p.wbase + ci + 2u, lane);
+        let w3 = weights(p.wbase + ci + 3u, lane);
+        let x0 = k1_input(ci, plane, offset, p.x0, i0, sw);
+        let x1 = k1_input(ci + 1u, plane, offset, p.x0, i0, sw);
+        let x2 = k1_input(ci + 2u, plane, offset, p.x0, i0, sw);
+        let x3 = k1_input(ci + 3u, plane, offset, p.x0, i0, sw);
+        acc = tap(tap(tap(tap(acc, x0, w0.x, w0.y), x1, w1.x, w1.y), x2, w2.x, w2.y), x3, w3.x, w3.y);
     }
-    store(p, acc);
+    for (var ci = ic4; ci < params.g.ic; ci++) {
+        let wv = weights(p.wbase + ci, lane);
+        acc = tap(acc, k1_input(ci, plane, offset, p.x0, i0, sw), wv.x, wv.y);
+    }
+    store_any(p, acc, lane);
+}
+
+// main_k1's 4 inputs of channel ci.
+fn k1_input(ci: u32, plane: u32, offset: u32, x0: u32, i0: i32, sw: i32) -> vec4<f32> {
+    let row = vec2<u32>((params.ic0 + ci) * plane + offset, 1u);
+    if (ALIGNED) {
+        return vec4<f32>(x4[(row.x + x0) / 4u]);
+    }
+    return vec4<f32>(x_at(row, i0), x_at(row, i0 + sw), x_at(row, i0 + 2 * sw),
+                     x_at(row, i0 + 3 * sw));
 }

@@ -46,8 +46,25 @@ fn main(th: Thread, @builtin(subgroup_invocation_id) lane: u32) {
     let oc0 = (pair % params.n_ob) * 16u;
     var acc = zero_acc();
     let row0 = (xi * params.ic + params.ic0) * params.stride4 + col;
-    for (var ci = 0u; ci < params.ics; ci++) {
-        let wv = weights(blk * params.ics + ci, lane);
+    // Four input channels an iteration, as in conv_tiled.wgsl's main_k1 (llvmpipe
+    // writes the 64 loop-carried accumulators back under the execution mask at every
+    // iteration).
+    let wrow = blk * params.ics;
+    let ics4 = params.ics & ~3u;
+    for (var ci = 0u; ci < ics4; ci += 4u) {
+        let w0 = weights(wrow + ci, lane);
+        let w1 = weights(wrow + ci + 1u, lane);
+        let w2 = weights(wrow + ci + 2u, lane);
+        let w3 = weights(wrow + ci + 3u, lane);
+        let r = row0 + ci * params.stride4;
+        let v0 = v[r];
+        let v1 = v[r + params.stride4];
+        let v2 = v[r + 2u * params.stride4];
+        let v3 = v[r + 3u * params.stride4];
+        acc = tap(tap(tap(tap(acc, v0, w0.x, w0.y), v1, w1.x, w1.y), v2, w2.x, w2.y), v3, w3.x, w3.y);
+    }
+    for (var ci = ics4; ci < params.ics; ci++) {
+        let wv = weights(wrow + ci, lane);
         acc = tap(acc, v[row0 + ci * params.stride4], wv.x, wv.y);
     }
     if (s >= params.n4) { return; }

@@ -6,6 +6,8 @@
 #include "winograd_axes.wgsl"
 #dtype RT 3
 #dtype YT 4
+#dtype R4T 5
+#dtype Y4T 6
 
 struct Params {
     // Output channels of the conv and the first one of this output part, its channels,
@@ -24,6 +26,23 @@ struct Params {
 @group(0) @binding(2) var<storage, read> bias: array<f32>;    // this part's channels
 @group(0) @binding(3) var<storage, read> res: array<RT>;      // this part: [ocs, od, oh, ow]
 @group(0) @binding(4) var<storage, read_write> y: array<YT>;
+// The residual and the output again, as vec4s, for OUT4.
+@group(0) @binding(5) var<storage, read> res4: array<vec4<R4T>>;
+@group(0) @binding(6) var<storage, read_write> y4: array<vec4<Y4T>>;
+
+// 3D (AX = 4, 2 outputs a tile along x) with output rows of a multiple of 8: a
+// thread's 4 tiles, consecutive in one row of tiles, give 8 outputs a line, stored as
+// two vec4s (on llvmpipe every storage access is a loop over the lanes). 2D tiles
+// measured no faster with vec4 lines, and store scalars.
+override OUT4: bool = false;
+
+// The epilogue on the 4 outputs from element `idx` (a multiple of 4).
+fn out4(p: Params, idx: u32, v: vec4<f32>, b: f32) {
+    var val = v + b;
+    if (p.residual != 0u) { val += vec4<f32>(res4[idx / 4u]); }
+    if (p.relu != 0u) { val = max(val, vec4<f32>(0.0)); }
+    y4[idx / 4u] = vec4<Y4T>(val);
+}
 
 fn read_params(o: u32) -> Params {
     let a = words[o];
@@ -81,6 +100,23 @@ fn main(th: Thread) {
     let mz = outputs_of(AZ);
     let plane = p.od * p.oh * p.ow;
     let b = bias[o];
+    if (OUT4) {
+        let tile = p.t0 + tl;
+        let tc = vec3<u32>(tile / (p.ntx * p.nty), (tile / p.ntx) % p.nty, tile % p.ntx);
+        for (var a = 0u; a < mz; a++) {
+            let z = tc.x * mz + a;
+            for (var r = 0u; r < 4u; r++) {
+                let yy = tc.y * 4u + r;
+                if (z < p.od && yy < p.oh) {
+                    let q = (a * AY + r) * AX;
+                    let idx = o * plane + (z * p.oh + yy) * p.ow + tc.z * 2u;
+                    out4(p, idx, vec4<f32>(d[q].x, d[q + 1u].x, d[q].y, d[q + 1u].y), b);
+                    out4(p, idx + 4u, vec4<f32>(d[q].z, d[q + 1u].z, d[q].w, d[q + 1u].w), b);
+                }
+            }
+        }
+        return;
+    }
     for (var j = 0u; j < 4u; j++) {
         if (tl + j >= p.nb) { break; }
         let tile = p.t0 + tl + j;

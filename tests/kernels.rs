@@ -108,7 +108,10 @@ fn conv2d_any_kernel_stride_padding() {
         (3, 8, 37, 53, 7, 2, 3), // the ResNet stem
         (5, 7, 17, 13, 1, 1, 0), // 1x1
         (6, 5, 17, 13, 3, 1, 1),
-        (4, 9, 16, 16, 3, 2, 1), // stride 2
+        (4, 9, 16, 16, 3, 2, 1), // stride 2, aligned rows (vec4 inputs and outputs)
+        (5, 18, 13, 24, 3, 2, 1), // stride 2, aligned, 2 channel blocks
+        (6, 7, 9, 14, 3, 2, 1),  // stride 2, unaligned
+        (3, 5, 8, 12, 3, 2, 0),  // stride 2, no padding
         (16, 16, 24, 77, 3, 1, 1),
         (3, 4, 9, 11, 5, 3, 0),
         (120, 3, 5, 8, 3, 1, 1), // 2 input-channel chunks of the tiled kernel, aligned rows
@@ -137,6 +140,7 @@ fn conv3d_3x3x3_and_1x1x1() {
         (8, 8, [16, 16, 8], 3, 1, 1),
         (6, 5, [17, 13, 5], 3, 2, 1),
         (8, 16, [16, 16, 4], 3, 2, 1),
+        (6, 17, [6, 5, 16], 3, 2, 1), // stride 2, aligned rows
         (9, 3, [17, 13, 5], 1, 1, 0),
         (16, 16, [8, 8, 8], 1, 2, 0), // the FPN3D stride-2 shortcut
         (40, 19, [5, 6, 8], 3, 1, 1), // 2 input-channel chunks x 2 channel blocks, aligned
@@ -170,7 +174,12 @@ fn conv3d_residual_epilogue() {
     .with_residual(true);
     let x = random_tensor(&[c, d[0], d[1], d[2]], 20);
     let r = random_tensor(&[c, d[0], d[1], d[2]], 21);
-    common::check_variants("conv3d residual", Op::new(conv), &[x, r]);
+    common::check_variants("conv3d residual", Op::new(conv.clone()), &[x, r]);
+    // Rows of 8: the vec4 loads of the output and the residual.
+    let d = [3, 5, 8];
+    let x = random_tensor(&[c, d[0], d[1], d[2]], 22);
+    let r = random_tensor(&[c, d[0], d[1], d[2]], 23);
+    common::check_variants("conv3d residual, vec4 rows", Op::new(conv), &[x, r]);
 }
 
 #[test]

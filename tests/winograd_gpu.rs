@@ -72,8 +72,10 @@ fn winograd_3d_matches_the_direct_reference() {
     {
         let op = conv(ic, oc, &[3, 3, 3], pad, 10 + i as u64).relu(i % 2 == 0);
         let x = input(ic, &dims, 20 + i as u64);
-        let rows = op.gpu_winograd(&x.shape).unwrap().rows;
-        assert_eq!(rows, pad == 1 && dims[2] % 8 == 0, "{dims:?}");
+        let plan = op.gpu_winograd(&x.shape).unwrap();
+        assert_eq!(plan.rows, pad == 1 && dims[2] % 8 == 0, "{dims:?}");
+        // Output rows of a multiple of 8 are stored as vec4s (OUT4).
+        assert_eq!(plan.out4, (dims[2] + 2 * pad - 2) % 8 == 0, "{dims:?}");
         check_both(&format!("3d {ic}->{oc} {dims:?} p{pad}"), &op, &[x]);
     }
     // A 1 x 3 x 3 kernel on a 3D input: the 2D tiles (1 x F(4x4)) over every depth.
@@ -112,16 +114,19 @@ fn winograd_2d_and_one_tap_axes() {
 
 #[test]
 fn winograd_residual_and_many_blocks() {
-    let (c, dims) = (12, [13, 11, 7]);
-    let x = input(c, &dims, 60);
-    let r = input(c, &dims, 61);
-    let op = conv(c, c, &[3, 3, 3], 1, 62).relu(true).with_residual(true);
-    check_both("3d residual", &op, &[x.clone(), r.clone()]);
-    // Blocks of 8 tiles: 4 x 3 x 4 = 48 tiles in 6 blocks.
-    let small = op.clone().winograd_block_bytes(144 * c * 4 * 8);
-    let plan = small.gpu_winograd(&x.shape).unwrap();
-    assert_eq!((plan.block, plan.blocks()), (8, 6));
-    check_both("3d residual, 6 blocks", &small, &[x.clone(), r.clone()]);
+    let c = 12;
+    // Rows of 7 outputs store scalars, rows of 8 vec4s (OUT4); 48 tiles either way.
+    for (dims, out4) in [([13, 11, 7], false), ([13, 11, 8], true)] {
+        let x = input(c, &dims, 60);
+        let r = input(c, &dims, 61);
+        let op = conv(c, c, &[3, 3, 3], 1, 62).relu(true).with_residual(true);
+        check_both("3d residual", &op, &[x.clone(), r.clone()]);
+        // Blocks of 8 tiles: 4 x 3 x 4 = 48 tiles in 6 blocks.
+        let small = op.clone().winograd_block_bytes(144 * c * 4 * 8);
+        let plan = small.gpu_winograd(&x.shape).unwrap();
+        assert_eq!((plan.block, plan.blocks(), plan.out4), (8, 6, out4));
+        check_both("3d residual, 6 blocks", &small, &[x.clone(), r.clone()]);
+    }
     // 2D, 48 tiles (6 x 8): blocks of 12 end inside a row of tiles; blocks of 20 leave
     // a partial last one.
     let x2 = input(9, &[21, 30], 63);

@@ -237,13 +237,14 @@ impl Conv {
         Ok(out)
     }
 
-    /// conv_tiled.wgsl `entry`: one launch per (output part, [`tiled_steps`]).
+    /// conv_tiled.wgsl `entry`: one launch per (output part, [`tiled_steps`]), with
+    /// its overrides `[ALIGNED, OUT4]`.
     #[allow(clippy::too_many_arguments)]
     pub(super) fn tiled_launches(
         &self,
         g: &Geom,
         entry: &'static str,
-        aligned: bool,
+        [aligned, out4]: [bool; 2],
         flat: bool,
         x: &TensorDesc,
         y: &TensorDesc,
@@ -307,7 +308,13 @@ impl Conv {
                             part: st.part,
                         })
                         .bind(scratch.clone())
+                        .bind(Bind::Output {
+                            output: 0,
+                            part: po,
+                        })
+                        .bind(self.residual_bind(po))
                         .constant("ALIGNED", aligned as u8 as f64)
+                        .constant("OUT4", out4 as u8 as f64)
                         .threads((st.blocks * per_block) as u64),
                 );
             }

@@ -353,8 +353,9 @@ impl OpKernel for Conv {
             Kernel::Tiled {
                 entry,
                 aligned,
+                out4,
                 flat,
-            } => self.tiled_launches(&g, entry, aligned, flat, x, y, outs.get(1)),
+            } => self.tiled_launches(&g, entry, [aligned, out4], flat, x, y, outs.get(1)),
             Kernel::Pointwise => Ok(vec![self.pointwise_launch(&g)]),
             Kernel::Direct => self.direct_launches(&g, x, y),
         }

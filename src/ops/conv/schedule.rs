@@ -15,11 +15,13 @@ pub const TILE_WEIGHTS: usize = UNIFORM_ARRAY_FLOATS;
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Kernel {
     /// conv_tiled.wgsl (subgroups): `entry`, reading aligned vec4 input rows when
-    /// `aligned`; a 1x1 stride-1 conv runs on its spatial axes flattened into one
-    /// (`flat`).
+    /// `aligned` and storing each thread's 4 outputs as one vec4 when `out4` (output
+    /// rows of a multiple of 4); a 1x1 stride-1 conv runs on its spatial axes
+    /// flattened into one (`flat`).
     Tiled {
         entry: &'static str,
         aligned: bool,
+        out4: bool,
         flat: bool,
     },
     /// pointwise.wgsl: a 1x1 stride-1 conv as one GEMM launch.
@@ -40,12 +42,17 @@ pub fn kernel(g: &Geom, caps: DeviceCaps, single: bool) -> Kernel {
             ("main_k1", flat && npos.is_multiple_of(4))
         } else if g.k[2] == 3 && g.s[2] == 1 {
             ("main_k3s1", g.p[2] == 1 && g.i[2].is_multiple_of(4))
+        } else if g.k[2] == 3 && g.s[2] == 2 {
+            // Aligned: a thread's inputs 2 x0 .. 2 x0 + 7 are two whole vec4s of the row.
+            ("main_k3s2", g.p[2] == 1 && g.i[2].is_multiple_of(8))
         } else {
             ("main", false)
         };
+        let out_row = if flat { npos } else { g.o[2] };
         return Kernel::Tiled {
             entry,
             aligned,
+            out4: out_row.is_multiple_of(4),
             flat,
         };
     }
@@ -162,30 +169,46 @@ mod tests {
     #[test]
     fn the_kernel_follows_the_caps_and_the_shape() {
         let k3 = geom(8, [8, 8, 16], [3, 3, 3], [1, 1, 1], [1, 1, 1]);
-        let tiled = |entry, aligned, flat| Kernel::Tiled {
+        let tiled = |entry, aligned, out4, flat| Kernel::Tiled {
             entry,
             aligned,
+            out4,
             flat,
         };
         assert_eq!(
             kernel(&k3, SUBGROUPS, true),
-            tiled("main_k3s1", true, false)
+            tiled("main_k3s1", true, true, false)
         );
         assert_eq!(kernel(&k3, PLAIN, true), Kernel::Direct);
         // Width not a multiple of 4: the unaligned loads.
         let k3_odd = geom(8, [8, 8, 15], [3, 3, 3], [1, 1, 1], [1, 1, 1]);
         assert_eq!(
             kernel(&k3_odd, SUBGROUPS, true),
-            tiled("main_k3s1", false, false)
+            tiled("main_k3s1", false, false, false)
         );
+        // Stride 2: rows of a multiple of 8 read aligned vec4s.
         let strided = geom(8, [8, 8, 16], [3, 3, 3], [2, 2, 2], [1, 1, 1]);
         assert_eq!(
             kernel(&strided, SUBGROUPS, true),
-            tiled("main", false, false)
+            tiled("main_k3s2", true, true, false)
+        );
+        let strided_odd = geom(8, [8, 8, 12], [3, 3, 3], [2, 2, 2], [1, 1, 1]);
+        assert_eq!(
+            kernel(&strided_odd, SUBGROUPS, true),
+            tiled("main_k3s2", false, false, false)
+        );
+        // Any other window or stride: the general kernel.
+        let stem = geom(3, [1, 37, 52], [1, 7, 7], [1, 2, 2], [0, 3, 3]);
+        assert_eq!(
+            kernel(&stem, SUBGROUPS, true),
+            tiled("main", false, false, false)
         );
         // 1x1: flattened with stride 1, a GEMM without subgroups when it fits.
         let k1 = geom(8, [1, 6, 6], [1, 1, 1], [1, 1, 1], [0, 0, 0]);
-        assert_eq!(kernel(&k1, SUBGROUPS, true), tiled("main_k1", true, true));
+        assert_eq!(
+            kernel(&k1, SUBGROUPS, true),
+            tiled("main_k1", true, true, true)
+        );
         assert_eq!(kernel(&k1, PLAIN, true), Kernel::Pointwise);
         assert_eq!(kernel(&k1, PLAIN, false), Kernel::Direct);
         let k1_odd = geom(6, [1, 6, 6], [1, 1, 1], [1, 1, 1], [0, 0, 0]);
@@ -193,7 +216,7 @@ mod tests {
         let k1_strided = geom(8, [1, 6, 6], [1, 1, 1], [1, 2, 2], [0, 0, 0]);
         assert_eq!(
             kernel(&k1_strided, SUBGROUPS, true),
-            tiled("main_k1", false, false)
+            tiled("main_k1", false, false, false)
         );
         // A window whose 16 channels of weights overflow the uniform array.
         let huge = geom(1, [40, 40, 40], [11, 11, 11], [1, 1, 1], [0, 0, 0]);

@@ -58,6 +58,8 @@ pub struct Plan {
     /// The input transform reads whole rows as vec4s (`ROWS` in
     /// shaders/winograd_input.wgsl): 3D, the last axis padded by 1 and a multiple of 8.
     pub rows: bool,
+    /// The 3D output transform stores whole vec4s (winograd_output.wgsl `OUT4`).
+    pub out4: bool,
 }
 
 impl Plan {
@@ -81,6 +83,8 @@ impl Plan {
             .max(4)
             .min(n_tiles.next_multiple_of(4));
         let rows = axes[2] == F2 && g.p[2] == 1 && g.i[2].is_multiple_of(8);
+        // 3D rows of whole vec4s: 4 tiles of 2 outputs along x (winograd_output.wgsl).
+        let out4 = axes[2] == F2 && g.o[2].is_multiple_of(8);
         Some(Self {
             axes,
             n_xi,
@@ -88,6 +92,7 @@ impl Plan {
             n_tiles,
             block,
             rows,
+            out4,
         })
     }
 
@@ -415,11 +420,17 @@ impl Conv {
                 let l = Launch::new("winograd_output.wgsl", "main", &params)
                     .bind(m.clone())
                     .bind(biases[po].clone())
-                    .bind(res)
+                    .bind(res.clone())
                     .bind(Bind::Output {
                         output: 0,
                         part: po,
                     })
+                    .bind(res.clone())
+                    .bind(Bind::Output {
+                        output: 0,
+                        part: po,
+                    })
+                    .constant("OUT4", plan.out4 as u8 as f64)
                     .threads((ocs.len() * nb.div_ceil(4)) as u64);
                 out.push(consts.iter().fold(l, |l, &(n, a)| l.constant(n, a)));
             }
