@@ -284,6 +284,48 @@ fn main_k3s2(th: Thread, @builtin(subgroup_invocation_id) lane: u32) {
     store_any(p, acc, lane);
 }
 
+// Kernel width 7, stride 2 along the last axis (the ResNet stem): the 13 input values
+// of a row serve all seven taps (13 loads instead of 28), in one iteration.
+@compute @workgroup_size(WG)
+fn main_k7s2(th: Thread, @builtin(subgroup_invocation_id) lane: u32) {
+    let t = thread_id(th);
+    // Whole workgroups past the last block leave (uniform over the workgroup).
+    if (t >= params.blocks * params.per_block) { return; }
+    let p = position(t);
+    var acc = zero_acc();
+    let i0 = i32(p.x0 * 2u) - i32(params.g.pw);
+    for (var ci = 0u; ci < params.g.ic; ci++) {
+        for (var a = 0u; a < params.g.kd; a++) {
+            let iz = i32(p.oz * params.g.sd + a) - i32(params.g.pd);
+            for (var b = 0u; b < params.g.kh; b++) {
+                let row = input_row(ci, iz, i32(p.oy * params.g.sh + b) - i32(params.g.ph));
+                let w = p.wbase + ((ci * params.g.kd + a) * params.g.kh + b) * 7u;
+                // Inputs i0 .. i0 + 12.
+                let v0 = vec4<f32>(x_at(row, i0), x_at(row, i0 + 1), x_at(row, i0 + 2), x_at(row, i0 + 3));
+                let v1 = vec4<f32>(x_at(row, i0 + 4), x_at(row, i0 + 5), x_at(row, i0 + 6), x_at(row, i0 + 7));
+                let v2 = vec4<f32>(x_at(row, i0 + 8), x_at(row, i0 + 9), x_at(row, i0 + 10), x_at(row, i0 + 11));
+                let v3 = x_at(row, i0 + 12);
+                let w0 = weights(w, lane);
+                let w1 = weights(w + 1u, lane);
+                let w2 = weights(w + 2u, lane);
+                let w3 = weights(w + 3u, lane);
+                let w4 = weights(w + 4u, lane);
+                let w5 = weights(w + 5u, lane);
+                let w6 = weights(w + 6u, lane);
+                // Tap c reads inputs c, c + 2, c + 4, c + 6.
+                var u = tap(acc, vec4<f32>(v0.x, v0.z, v1.x, v1.z), w0.x, w0.y);
+                u = tap(u, vec4<f32>(v0.y, v0.w, v1.y, v1.w), w1.x, w1.y);
+                u = tap(u, vec4<f32>(v0.z, v1.x, v1.z, v2.x), w2.x, w2.y);
+                u = tap(u, vec4<f32>(v0.w, v1.y, v1.w, v2.y), w3.x, w3.y);
+                u = tap(u, vec4<f32>(v1.x, v1.z, v2.x, v2.z), w4.x, w4.y);
+                u = tap(u, vec4<f32>(v1.y, v1.w, v2.y, v2.w), w5.x, w5.y);
+                acc = tap(u, vec4<f32>(v1.z, v2.x, v2.z, v3), w6.x, w6.y);
+            }
+        }
+    }
+    store_any(p, acc, lane);
+}
+
 // 1x1 kernel, no padding, any stride; with stride 1 the op flattens the spatial axes
 // into the last one (od = oh = 1). 4 outputs along the last axis per thread, one
 // aligned vec4 of input when ALIGNED (stride 1, positions a multiple of 4).

@@ -176,6 +176,7 @@ fn winograd_convolutions_match_the_direct_reference() {
 /// reference (each value is computed alone, in the same order).
 #[test]
 fn threaded_cpu_ops_equal_their_references_bit_for_bit() {
+    use sphere::ops::lift::{Lift, PROJ_STRIDE};
     use sphere::ops::pool::{MaxAxis, MaxPool2d};
     use sphere::ops::tpv::TpvFuse;
     use sphere::ops::upsample::Upsample3d;
@@ -187,7 +188,42 @@ fn threaded_cpu_ops_equal_their_references_bit_for_bit() {
         random_tensor(&[c, x, z], 53),
         random_tensor(&[c, x, y, z], 54),
     ];
+    // Lifting 2 frames of 5 x 7 features onto 9 x 7 x 4 voxels: u = (8 y + 100) / (x +
+    // 0.5), v = (8 z + 20) / (x + 0.5), the second frame shifted; near voxels out of
+    // view, taps past the feature map's edges.
+    let (t, hf, wf) = (2, 5, 7);
+    let lift = Lift {
+        grid: [9, 7, 4],
+        origin: [0.0, 0.0, 0.0],
+        voxel_size: 1.0,
+        image: [hf * 16, wf * 16],
+        stride: 16.0,
+    };
+    let mut proj = vec![0.0f32; t * PROJ_STRIDE];
+    for (f, shift) in [(0usize, 0.0f32), (1, 9.0)] {
+        let m = [
+            0.0,
+            8.0,
+            0.0,
+            100.0 + shift,
+            0.0,
+            0.0,
+            8.0,
+            20.0,
+            1.0,
+            0.0,
+            0.0,
+            0.5,
+        ];
+        proj[f * PROJ_STRIDE..f * PROJ_STRIDE + 12].copy_from_slice(&m);
+        proj[f * PROJ_STRIDE + 12] = 1.0;
+    }
+    let lift_ins = vec![
+        random_tensor(&[t, c, hf, wf], 60),
+        sphere::HostTensor::f32(&[t, PROJ_STRIDE], proj),
+    ];
     let cases: Vec<(&str, Op, Vec<sphere::HostTensor>)> = vec![
+        ("lift", Op::new(lift), lift_ins),
         (
             "upsample x2",
             Op::new(Upsample3d { factor: 2 }),
@@ -236,5 +272,13 @@ fn threaded_cpu_ops_equal_their_references_bit_for_bit() {
             want[0].max_abs() > 0.0,
             "{label}: a zero output proves nothing"
         );
+        if label == "lift" {
+            // Some voxels in view, some not: both branches of the FOV mask are exercised.
+            let seen = want[1].as_u32().iter().filter(|&&m| m == 1).count();
+            assert!(
+                seen > 0 && seen < want[1].as_u32().len(),
+                "{seen} voxels in view"
+            );
+        }
     }
 }

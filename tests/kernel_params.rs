@@ -133,6 +133,7 @@ fn every_model_and_stereo_launch_matches_its_shader_params() {
     for kernel in [
         ("conv_tiled.wgsl", "main_k3s1"),
         ("conv_tiled.wgsl", "main_k3s2"),
+        ("conv_tiled.wgsl", "main_k7s2"),
         ("winograd_input.wgsl", "main"),
         ("winograd_gemm.wgsl", "main"),
         ("winograd_gemm4.wgsl", "main"),

@@ -105,8 +105,10 @@ fn linear_with_bias_and_relu() {
 fn conv2d_any_kernel_stride_padding() {
     // (ic, oc, h, w, k, stride, pad)
     for (ic, oc, h, w, k, s, p) in [
-        (3, 8, 37, 53, 7, 2, 3), // the ResNet stem
-        (5, 7, 17, 13, 1, 1, 0), // 1x1
+        (3, 8, 37, 53, 7, 2, 3),  // the ResNet stem
+        (3, 20, 12, 40, 7, 2, 3), // the stem on rows of 20 outputs (vec4 stores), 2 blocks
+        (2, 5, 9, 15, 7, 2, 0),   // width 7, stride 2, no padding
+        (5, 7, 17, 13, 1, 1, 0),  // 1x1
         (6, 5, 17, 13, 3, 1, 1),
         (4, 9, 16, 16, 3, 2, 1), // stride 2, aligned rows (vec4 inputs and outputs)
         (5, 18, 13, 24, 3, 2, 1), // stride 2, aligned, 2 channel blocks

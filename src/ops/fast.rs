@@ -45,6 +45,100 @@ pub fn par_ranges<T: Send>(
     })
 }
 
+/// Fills `out`, rows of `row_len` values, with one contiguous run of rows per thread of
+/// the cpu backend: `f(rows, chunk)` writes rows `rows` into `chunk` (their values).
+/// Unlike [`par_concat`] the parts are written in place: no copy, no second buffer.
+pub fn par_rows(out: &mut [f32], row_len: usize, f: impl Fn(Range<usize>, &mut [f32]) + Sync) {
+    let n = if row_len == 0 { 0 } else { out.len() / row_len };
+    if n == 0 {
+        return;
+    }
+    let per = n.div_ceil(threads().min(n)).max(1);
+    let f = &f;
+    std::thread::scope(|scope| {
+        for (i, chunk) in out.chunks_mut(per * row_len).enumerate() {
+            let rows = i * per..(i * per + chunk.len() / row_len);
+            scope.spawn(move || f(rows, chunk));
+        }
+    });
+}
+
+/// One worker's columns `cols` of a row-major matrix of `n` columns (see
+/// [`par_columns`]): its part of every row, disjoint from the other workers'.
+pub struct Columns<'a> {
+    ptr: SendPtr,
+    len: usize,
+    n: usize,
+    pub cols: Range<usize>,
+    _buffer: std::marker::PhantomData<&'a mut [f32]>,
+}
+
+impl Columns<'_> {
+    /// This worker's part of row `r`.
+    pub fn row(&mut self, r: usize) -> &mut [f32] {
+        let start = r * self.n + self.cols.start;
+        assert!(start + self.cols.len() <= self.len, "row {r} out of range");
+        // SAFETY: in bounds (checked above); the workers' column ranges are disjoint and
+        // each `Columns` is used by one worker, so no element is aliased; `&mut self`
+        // keeps this worker's row slices from overlapping each other.
+        unsafe { std::slice::from_raw_parts_mut(self.ptr.get().add(start), self.cols.len()) }
+    }
+}
+
+/// Splits the `n` columns of the row-major matrices `outs` (each `[rows, n]`, its rows
+/// from its length) into one contiguous range per thread of the cpu backend, in whole
+/// units of `unit` columns, and runs `f(cols, parts)` on each: `parts` are the
+/// thread's columns of each matrix, written in place.
+pub fn par_columns<const K: usize>(
+    outs: [&mut [f32]; K],
+    n: usize,
+    unit: usize,
+    f: impl Fn(Range<usize>, [Columns<'_>; K]) + Sync,
+) {
+    split_columns(outs, n, unit, threads(), f)
+}
+
+/// [`par_columns`] on `workers` threads (1: all columns on the calling thread's worker).
+pub fn split_columns<const K: usize>(
+    outs: [&mut [f32]; K],
+    n: usize,
+    unit: usize,
+    workers: usize,
+    f: impl Fn(Range<usize>, [Columns<'_>; K]) + Sync,
+) {
+    if n == 0 {
+        return;
+    }
+    assert!(
+        unit > 0 && n.is_multiple_of(unit),
+        "{n} columns in units of {unit}"
+    );
+    for o in &outs {
+        assert!(
+            o.len().is_multiple_of(n),
+            "a matrix of {} values has no {n} columns",
+            o.len()
+        );
+    }
+    let units = n / unit;
+    let per = units.div_ceil(workers.min(units).max(1)) * unit;
+    let bufs = outs.map(|o| (SendPtr(o.as_mut_ptr()), o.len()));
+    let f = &f;
+    std::thread::scope(|scope| {
+        for a in (0..n).step_by(per) {
+            let cols = a..(a + per).min(n);
+            let parts = bufs.each_ref().map(|&(ptr, len)| Columns {
+                ptr,
+                len,
+                n,
+                cols: cols.clone(),
+                _buffer: std::marker::PhantomData,
+            });
+            scope.spawn(move || f(cols, parts));
+        }
+    });
+}
+
 /// `f(0..n)` computed in one contiguous part per thread and concatenated (for ops
 /// whose output is the concatenation of its parts, e.g. channel ranges).
 pub fn par_concat(n: usize, f: impl Fn(Range<usize>) -> Vec<f32> + Sync) -> Vec<f32> {

@@ -10,6 +10,7 @@ use std::ops::Range;
 use bytemuck::{Pod, Zeroable};
 
 use super::contract::{InputDtype, InputMeta, Launches, OpKernel, OutputMeta};
+use super::fast::Columns;
 use super::launch::{DeviceCaps, Launch, TensorDesc};
 use super::{op_err, OpError};
 use crate::tensor::{DType, HostTensor};
@@ -146,6 +147,67 @@ impl Lift {
         (lifted, fov)
     }
 
+    /// [`Lift::voxels`] for the voxels `cols` of `outs` ([F_lift, the FOV mask as 0 / 1]),
+    /// from the features channels-last (`[T, Hf, Wf, C]`): each tap's C values are one
+    /// contiguous run. The same taps and the same sums per channel, in the same order.
+    fn voxels_into(
+        &self,
+        feats_last: &[f32],
+        shape: &[usize],
+        proj: &HostTensor,
+        cols: Range<usize>,
+        outs: [Columns<'_>; 2],
+    ) {
+        let [mut lifted, mut fov] = outs;
+        let (t_n, c_n, hf, wf) = (shape[0], shape[1], shape[2], shape[3]);
+        let [_, gy, gz] = self.grid;
+        let pm = proj.as_f32();
+        let mut acc = vec![0.0f32; c_n];
+        let mut s = vec![0.0f32; c_n];
+        let fov_row = fov.row(0);
+        for (v, g) in cols.clone().enumerate() {
+            let voxel = [g / (gy * gz), (g / gz) % gy, g % gz];
+            acc.fill(0.0);
+            let mut count = 0u32;
+            for t in 0..t_n {
+                let Some(taps) = taps(
+                    self,
+                    &pm[t * PROJ_STRIDE..(t + 1) * PROJ_STRIDE],
+                    voxel,
+                    hf,
+                    wf,
+                ) else {
+                    continue;
+                };
+                if t == 0 {
+                    fov_row[v] = 1.0;
+                }
+                count += 1;
+                s.fill(0.0);
+                for &(idx, w, inside) in &taps {
+                    if inside {
+                        let at = &feats_last[(t * hf * wf + idx) * c_n..][..c_n];
+                        for (sc, &value) in s.iter_mut().zip(at) {
+                            *sc += value * w;
+                        }
+                    } else {
+                        for sc in s.iter_mut() {
+                            *sc += 0.0 * w;
+                        }
+                    }
+                }
+                for (a, &sc) in acc.iter_mut().zip(&s) {
+                    *a += sc;
+                }
+            }
+            if count > 0 {
+                for (c, &a) in acc.iter().enumerate() {
+                    lifted.row(c)[v] = a / count as f32;
+                }
+            }
+        }
+    }
+
     /// The op's outputs from per-range parts of [`Lift::voxels`].
     fn assemble(&self, c_n: usize, parts: Vec<(Range<usize>, LiftPart)>) -> Vec<HostTensor> {
         let [gx, gy, gz] = self.grid;
@@ -202,9 +264,28 @@ impl OpKernel for Lift {
     }
     /// Voxels over the threads.
     fn cpu_fast(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
-        let v_n = self.grid.iter().product();
-        let parts = super::fast::par_ranges(v_n, |r| self.voxels(ins[0], ins[1], r));
-        self.assemble(ins[0].shape[1], parts)
+        let [gx, gy, gz] = self.grid;
+        let v_n = gx * gy * gz;
+        let shape = &ins[0].shape;
+        let (t_n, c_n, hw) = (shape[0], shape[1], shape[2] * shape[3]);
+        // [T, C, Hf, Wf] -> [T, Hf, Wf, C].
+        let f = ins[0].as_f32();
+        let mut feats_last = vec![0.0f32; f.len()];
+        for t in 0..t_n {
+            for c in 0..c_n {
+                for (i, &value) in f[(t * c_n + c) * hw..][..hw].iter().enumerate() {
+                    feats_last[(t * hw + i) * c_n + c] = value;
+                }
+            }
+        }
+        let (mut lifted, mut fov) = (vec![0.0f32; c_n * v_n], vec![0.0f32; v_n]);
+        super::fast::par_columns([&mut lifted, &mut fov], v_n, 1, |cols, outs| {
+            self.voxels_into(&feats_last, shape, ins[1], cols, outs)
+        });
+        vec![
+            HostTensor::f32(&[c_n, gx, gy, gz], lifted),
+            HostTensor::u32(&[gx, gy, gz], fov.iter().map(|&m| m as u32).collect()),
+        ]
     }
     fn launches(&self, ins: &[TensorDesc], _: &[TensorDesc], _: DeviceCaps) -> Launches {
         let [gx, gy, gz] = self.grid;

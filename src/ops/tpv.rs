@@ -7,6 +7,7 @@ use std::ops::Range;
 use bytemuck::{Pod, Zeroable};
 
 use super::contract::{InputDtype, InputMeta, Launches, OpKernel, OutputMeta};
+use super::fast::Columns;
 use super::launch::{DeviceCaps, Launch, TensorDesc};
 use super::{op_err, OpError};
 use crate::tensor::{DType, HostTensor};
@@ -27,13 +28,12 @@ struct Params {
     cosine: u32,
 }
 
-/// F_tpv and F_fused `[C, n]` and M_sim of a range of n voxels.
-type Part = (Vec<f32>, Vec<f32>, Vec<f32>);
-
 impl TpvFuse {
-    /// The voxels of x-planes `xs`: channel by channel, rows along z (each voxel's
-    /// sums keep the channel order of the per-voxel definition).
-    fn voxels(&self, ins: &[&HostTensor], xs: Range<usize>) -> Part {
+    /// The voxels of x-planes `xs` into `[F_tpv, F_fused, M_sim]` (their columns for
+    /// those voxels): channel by channel, rows along z (each voxel's sums keep the
+    /// channel order of the per-voxel definition).
+    fn voxels(&self, ins: &[&HostTensor], xs: Range<usize>, outs: [Columns<'_>; 3]) {
+        let [mut tpv, mut fused, mut sim] = outs;
         let fv = &ins[4].shape;
         let (c_n, x_n, y_n, z_n) = (fv[0], fv[1], fv[2], fv[3]);
         let v_n = x_n * y_n * z_n;
@@ -46,10 +46,9 @@ impl TpvFuse {
         );
         let v0 = xs.start * y_n * z_n;
         let n = xs.len() * y_n * z_n;
-        let mut tpv = vec![0.0f32; c_n * n];
-        let mut fused = vec![0.0f32; c_n * n];
         let (mut dot, mut na, mut nb) = (vec![0.0f32; n], vec![0.0f32; n], vec![0.0f32; n]);
         for c in 0..c_n {
+            let (tpv_c, fused_c) = (tpv.row(c), fused.row(c));
             for x in xs.clone() {
                 let zx_row = &zx[(c * x_n + x) * z_n..][..z_n];
                 for y in 0..y_n {
@@ -67,8 +66,8 @@ impl TpvFuse {
                         let t = w0[z] * p + w1[z] * yz_row[z] + w2[z] * zx_row[z];
                         let a = a_row[z];
                         let k = i + z;
-                        tpv[c * n + k] = t;
-                        fused[c * n + k] = a + t;
+                        tpv_c[k] = t;
+                        fused_c[k] = a + t;
                         dot[k] += a * t;
                         na[k] += a * a;
                         nb[k] += t * t;
@@ -76,38 +75,36 @@ impl TpvFuse {
                 }
             }
         }
-        let sim = (0..n)
-            .map(|i| {
-                if self.cosine {
-                    dot[i] / (na[i].sqrt() * nb[i].sqrt()).max(1e-8)
-                } else {
-                    dot[i]
-                }
-            })
-            .collect();
-        (tpv, fused, sim)
-    }
-
-    /// The voxels of x-planes `xs`.
-    fn span(&self, ins: &[&HostTensor], xs: Range<usize>) -> Range<usize> {
-        let plane = ins[4].shape[2] * ins[4].shape[3];
-        xs.start * plane..xs.end * plane
-    }
-
-    /// The op's outputs from per-range parts of [`TpvFuse::voxels`].
-    fn assemble(&self, ins: &[&HostTensor], parts: Vec<(Range<usize>, Part)>) -> Vec<HostTensor> {
-        let fv = &ins[4].shape;
-        let (c_n, v_n) = (fv[0], fv[1] * fv[2] * fv[3]);
-        let (mut tpv, mut fused, mut sim) = (Vec::new(), Vec::new(), Vec::new());
-        for (r, (t, f, s)) in parts {
-            tpv.push((r.clone(), t));
-            fused.push((r, f));
-            sim.extend(s);
+        for (i, s) in sim.row(0).iter_mut().enumerate() {
+            *s = if self.cosine {
+                dot[i] / (na[i].sqrt() * nb[i].sqrt()).max(1e-8)
+            } else {
+                dot[i]
+            };
         }
+    }
+
+    /// The outputs, x-planes split over `workers` threads.
+    fn run_cpu(&self, ins: &[&HostTensor], workers: usize) -> Vec<HostTensor> {
+        let fv = &ins[4].shape;
+        let (c_n, plane) = (fv[0], fv[2] * fv[3]);
+        let v_n = fv[1] * plane;
+        let (mut tpv, mut fused, mut sim) = (
+            vec![0.0f32; c_n * v_n],
+            vec![0.0f32; c_n * v_n],
+            vec![0.0f32; v_n],
+        );
+        super::fast::split_columns(
+            [&mut tpv, &mut fused, &mut sim],
+            v_n,
+            plane,
+            workers,
+            |cols, outs| self.voxels(ins, cols.start / plane..cols.end / plane, outs),
+        );
         let shape = [c_n, fv[1], fv[2], fv[3]];
         vec![
-            HostTensor::f32(&shape, super::fast::join_columns(c_n, v_n, &tpv)),
-            HostTensor::f32(&shape, super::fast::join_columns(c_n, v_n, &fused)),
+            HostTensor::f32(&shape, tpv),
+            HostTensor::f32(&shape, fused),
             HostTensor::f32(&fv[1..], sim),
         ]
     }
@@ -150,18 +147,11 @@ impl OpKernel for TpvFuse {
     }
 
     fn cpu(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
-        let x_n = ins[4].shape[1];
-        let part = self.voxels(ins, 0..x_n);
-        self.assemble(ins, vec![(self.span(ins, 0..x_n), part)])
+        self.run_cpu(ins, 1)
     }
     /// x-planes over the threads.
     fn cpu_fast(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
-        let parts = super::fast::par_ranges(ins[4].shape[1], |xs| self.voxels(ins, xs));
-        let parts = parts
-            .into_iter()
-            .map(|(xs, p)| (self.span(ins, xs), p))
-            .collect();
-        self.assemble(ins, parts)
+        self.run_cpu(ins, super::fast::threads())
     }
     fn launches(&self, ins: &[TensorDesc], _: &[TensorDesc], _: DeviceCaps) -> Launches {
         let params = Params {

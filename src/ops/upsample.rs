@@ -86,6 +86,35 @@ fn trilinear_cpu(x: &HostTensor, u: usize, channels: std::ops::Range<usize>) -> 
     y
 }
 
+/// [`trilinear_cpu`]'s values for `channels`, written into `out`, with each axis's taps
+/// computed once (the same taps and sums, so the same bits).
+fn trilinear_into(x: &HostTensor, u: usize, channels: std::ops::Range<usize>, out: &mut [f32]) {
+    let s = out_shape(&x.shape, u).expect("checked");
+    let (nx, ny, nz) = (x.shape[1], x.shape[2], x.shape[3]);
+    let xv = x.as_f32();
+    let taps =
+        |n_out: usize, n: usize| -> Vec<Taps> { (0..n_out).map(|d| source(d, u, n)).collect() };
+    let (tx, ty, tz) = (taps(s[1], nx), taps(s[2], ny), taps(s[3], nz));
+    let lerp = |p: f32, q: f32, l: f32| p * (1.0 - l) + q * l;
+    let mut rows = out.chunks_exact_mut(s[3]);
+    for ch in channels {
+        for &(x0, x1, lx) in &tx {
+            for &(y0, y1, ly) in &ty {
+                let row = |i: usize, j: usize| &xv[((ch * nx + i) * ny + j) * nz..][..nz];
+                let (r00, r01, r10, r11) = (row(x0, y0), row(x0, y1), row(x1, y0), row(x1, y1));
+                let y = rows.next().expect("out holds the channels");
+                for (v, &(z0, z1, lz)) in y.iter_mut().zip(&tz) {
+                    let v00 = lerp(r00[z0], r00[z1], lz);
+                    let v01 = lerp(r01[z0], r01[z1], lz);
+                    let v10 = lerp(r10[z0], r10[z1], lz);
+                    let v11 = lerp(r11[z0], r11[z1], lz);
+                    *v = lerp(lerp(v00, v01, ly), lerp(v10, v11, ly), lx);
+                }
+            }
+        }
+    }
+}
+
 impl OpKernel for Upsample3d {
     fn name(&self) -> &'static str {
         "upsample3d"
@@ -106,7 +135,10 @@ impl OpKernel for Upsample3d {
     /// Channels over the threads.
     fn cpu_fast(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
         let s = out_shape(&ins[0].shape, self.factor).expect("checked");
-        let y = super::fast::par_concat(s[0], |r| trilinear_cpu(ins[0], self.factor, r));
+        let mut y = vec![0.0f32; s.iter().product()];
+        super::fast::par_rows(&mut y, s[1] * s[2] * s[3], |r, out| {
+            trilinear_into(ins[0], self.factor, r, out)
+        });
         vec![HostTensor::f32(&s, y)]
     }
     fn launches(&self, ins: &[TensorDesc], outs: &[TensorDesc], _: DeviceCaps) -> Launches {

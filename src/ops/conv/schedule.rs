@@ -45,6 +45,8 @@ pub fn kernel(g: &Geom, caps: DeviceCaps, single: bool) -> Kernel {
         } else if g.k[2] == 3 && g.s[2] == 2 {
             // Aligned: a thread's inputs 2 x0 .. 2 x0 + 7 are two whole vec4s of the row.
             ("main_k3s2", g.p[2] == 1 && g.i[2].is_multiple_of(8))
+        } else if g.k[2] == 7 && g.s[2] == 2 {
+            ("main_k7s2", false)
         } else {
             ("main", false)
         };
@@ -197,10 +199,15 @@ mod tests {
             kernel(&strided_odd, SUBGROUPS, true),
             tiled("main_k3s2", false, false, false)
         );
-        // Any other window or stride: the general kernel.
         let stem = geom(3, [1, 37, 52], [1, 7, 7], [1, 2, 2], [0, 3, 3]);
         assert_eq!(
             kernel(&stem, SUBGROUPS, true),
+            tiled("main_k7s2", false, false, false)
+        );
+        // Any other window or stride: the general kernel.
+        let k5 = geom(3, [1, 37, 52], [1, 5, 5], [1, 2, 2], [0, 2, 2]);
+        assert_eq!(
+            kernel(&k5, SUBGROUPS, true),
             tiled("main", false, false, false)
         );
         // 1x1: flattened with stride 1, a GEMM without subgroups when it fits.
