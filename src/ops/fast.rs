@@ -49,7 +49,7 @@ pub fn par_ranges<T: Send>(
 /// the cpu backend: `f(rows, chunk)` writes rows `rows` into `chunk` (their values).
 /// Unlike [`par_concat`] the parts are written in place: no copy, no second buffer.
 pub fn par_rows(out: &mut [f32], row_len: usize, f: impl Fn(Range<usize>, &mut [f32]) + Sync) {
-    let n = if row_len == 0 { 0 } else { out.len() / row_len };
+    let n = out.len().checked_div(row_len).unwrap_or(0);
     if n == 0 {
         return;
     }
