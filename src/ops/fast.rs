@@ -47,7 +47,7 @@ pub fn par_ranges<T: Send>(
 
 /// Fills `out`, rows of `row_len` values, with one contiguous run of rows per thread of
 /// the cpu backend: `f(rows, chunk)` writes rows `rows` into `chunk` (their values).
-/// Unlike [`par_concat`] the parts are written in place: no copy, no second buffer.
+/// The parts are written in place: no copy, no second buffer.
 pub fn par_rows(out: &mut [f32], row_len: usize, f: impl Fn(Range<usize>, &mut [f32]) + Sync) {
     let n = out.len().checked_div(row_len).unwrap_or(0);
     if n == 0 {
@@ -137,24 +137,6 @@ pub fn split_columns<const K: usize>(
             scope.spawn(move || f(cols, parts));
         }
     });
-}
-
-/// `f(0..n)` computed in one contiguous part per thread and concatenated (for ops
-/// whose output is the concatenation of its parts, e.g. channel ranges).
-pub fn par_concat(n: usize, f: impl Fn(Range<usize>) -> Vec<f32> + Sync) -> Vec<f32> {
-    par_ranges(n, f).into_iter().flat_map(|(_, v)| v).collect()
-}
-
-/// `[rows, n]` values from per-range parts `[rows, range.len()]` (rows outermost in each).
-pub fn join_columns(rows: usize, n: usize, parts: &[(Range<usize>, Vec<f32>)]) -> Vec<f32> {
-    let mut out = vec![0.0f32; rows * n];
-    for (r, part) in parts {
-        for row in 0..rows {
-            out[row * n + r.start..row * n + r.end]
-                .copy_from_slice(&part[row * r.len()..(row + 1) * r.len()]);
-        }
-    }
-    out
 }
 
 /// Largest im2col chunk, in f32 values (16 MiB).

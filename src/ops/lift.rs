@@ -207,23 +207,6 @@ impl Lift {
             }
         }
     }
-
-    /// The op's outputs from per-range parts of [`Lift::voxels`].
-    fn assemble(&self, c_n: usize, parts: Vec<(Range<usize>, LiftPart)>) -> Vec<HostTensor> {
-        let [gx, gy, gz] = self.grid;
-        let v_n = gx * gy * gz;
-        let (lifted, fov): (Vec<_>, Vec<_>) = parts
-            .into_iter()
-            .map(|(r, (l, f))| ((r.clone(), l), f))
-            .unzip();
-        vec![
-            HostTensor::f32(
-                &[c_n, gx, gy, gz],
-                super::fast::join_columns(c_n, v_n, &lifted),
-            ),
-            HostTensor::u32(&[gx, gy, gz], fov.concat()),
-        ]
-    }
 }
 
 impl OpKernel for Lift {
@@ -256,11 +239,12 @@ impl OpKernel for Lift {
     }
 
     fn cpu(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
-        let v_n = self.grid.iter().product();
-        self.assemble(
-            ins[0].shape[1],
-            vec![(0..v_n, self.voxels(ins[0], ins[1], 0..v_n))],
-        )
+        let [gx, gy, gz] = self.grid;
+        let (lifted, fov) = self.voxels(ins[0], ins[1], 0..gx * gy * gz);
+        vec![
+            HostTensor::f32(&[ins[0].shape[1], gx, gy, gz], lifted),
+            HostTensor::u32(&[gx, gy, gz], fov),
+        ]
     }
     /// Voxels over the threads.
     fn cpu_fast(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {

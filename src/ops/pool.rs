@@ -46,11 +46,12 @@ impl MaxPool2d {
     }
 
     /// The pooled channels `channels` of `x`.
-    fn channels(&self, x: &HostTensor, channels: std::ops::Range<usize>) -> Vec<f32> {
+    /// Output channels `channels` into `y` (their values).
+    fn channels(&self, x: &HostTensor, channels: std::ops::Range<usize>, y: &mut [f32]) {
         let s = self.out_shape(&x.shape).expect("checked");
         let (h, w) = (x.shape[1], x.shape[2]);
         let xv = x.as_f32();
-        let mut y = Vec::with_capacity(channels.len() * s[1] * s[2]);
+        let mut out = y.iter_mut();
         for c in channels {
             for oy in 0..s[1] {
                 for ox in 0..s[2] {
@@ -64,11 +65,10 @@ impl MaxPool2d {
                             }
                         }
                     }
-                    y.push(m);
+                    *out.next().expect("y holds the channels") = m;
                 }
             }
         }
-        y
     }
 }
 
@@ -84,12 +84,15 @@ impl OpKernel for MaxPool2d {
     }
     fn cpu(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
         let s = self.out_shape(&ins[0].shape).expect("checked");
-        vec![HostTensor::f32(&s, self.channels(ins[0], 0..s[0]))]
+        let mut y = vec![0.0f32; s.iter().product()];
+        self.channels(ins[0], 0..s[0], &mut y);
+        vec![HostTensor::f32(&s, y)]
     }
     /// Channels over the threads.
     fn cpu_fast(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
         let s = self.out_shape(&ins[0].shape).expect("checked");
-        let y = super::fast::par_concat(s[0], |r| self.channels(ins[0], r));
+        let mut y = vec![0.0f32; s.iter().product()];
+        super::fast::par_rows(&mut y, s[1] * s[2], |r, out| self.channels(ins[0], r, out));
         vec![HostTensor::f32(&s, y)]
     }
     fn launches(&self, ins: &[TensorDesc], outs: &[TensorDesc], _: DeviceCaps) -> Launches {
@@ -148,10 +151,11 @@ impl MaxAxis {
     }
 
     /// The maxima of outer rows `outer` of `x`.
-    fn rows(&self, x: &HostTensor, outer: std::ops::Range<usize>) -> Vec<f32> {
+    /// Outer rows `outer` into `y` (their values).
+    fn rows(&self, x: &HostTensor, outer: std::ops::Range<usize>, y: &mut [f32]) {
         let (_, n, inner) = around(&x.shape, self.axis);
         let xv = x.as_f32();
-        let mut y = vec![f32::NEG_INFINITY; outer.len() * inner];
+        y.fill(f32::NEG_INFINITY);
         for (i, o) in outer.enumerate() {
             for k in 0..n {
                 let row = &xv[(o * n + k) * inner..(o * n + k + 1) * inner];
@@ -160,7 +164,6 @@ impl MaxAxis {
                 }
             }
         }
-        y
     }
 }
 
@@ -176,14 +179,17 @@ impl OpKernel for MaxAxis {
     }
     fn cpu(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
         let s = self.out_shape(&ins[0].shape).expect("checked");
-        let (outer, _, _) = around(&ins[0].shape, self.axis);
-        vec![HostTensor::f32(&s, self.rows(ins[0], 0..outer))]
+        let (outer, _, inner) = around(&ins[0].shape, self.axis);
+        let mut y = vec![0.0f32; outer * inner];
+        self.rows(ins[0], 0..outer, &mut y);
+        vec![HostTensor::f32(&s, y)]
     }
     /// Outer rows over the threads.
     fn cpu_fast(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
         let s = self.out_shape(&ins[0].shape).expect("checked");
-        let (outer, _, _) = around(&ins[0].shape, self.axis);
-        let y = super::fast::par_concat(outer, |r| self.rows(ins[0], r));
+        let (_, _, inner) = around(&ins[0].shape, self.axis);
+        let mut y = vec![0.0f32; s.iter().product()];
+        super::fast::par_rows(&mut y, inner, |r, out| self.rows(ins[0], r, out));
         vec![HostTensor::f32(&s, y)]
     }
     fn launches(&self, ins: &[TensorDesc], _: &[TensorDesc], _: DeviceCaps) -> Launches {
