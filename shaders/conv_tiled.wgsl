@@ -54,7 +54,9 @@ struct Params {
 // main_k3s1: input rows start on multiples of 4, padding 1 and output width = input
 // width, so a thread's 4 central inputs are one aligned vec4.
 override ALIGNED: bool = false;
-// Output rows of a multiple of 4: a thread's 4 outputs are one aligned vec4 (y4, res4).
+// Output rows of a multiple of 4 and no `partial` steps (the op decides): a thread's 4
+// outputs are one aligned vec4, stored through y4 and res4 (y and res are then unbound
+// dummies, and the other way round without OUT4).
 override OUT4: bool = false;
 
 // A thread's channel block (first channel, first weight tap) and output position,
@@ -168,12 +170,9 @@ fn store_aligned(p: Pos, acc: Acc, lane: u32) {
     out4(p, 15u, acc.a15, b[15]);
 }
 
-// store_aligned() where it applies, else store(). Every lane calls it.
+// store_aligned() with OUT4, else store(). Every lane calls it.
 fn store_any(p: Pos, acc: Acc, lane: u32) {
-    // An f16 output steps through the f32 scratch `part` except in a launch that
-    // neither reads nor writes it (the only launch of its blocks).
-    let direct = params.partial == 0u || (params.accumulate == 0u && params.epilogue != 0u);
-    if (OUT4 && direct) { store_aligned(p, acc, lane); } else { store(p, acc); }
+    if (OUT4) { store_aligned(p, acc, lane); } else { store(p, acc); }
 }
 
 // Any kernel size, stride and padding.

@@ -26,7 +26,8 @@ struct Params {
 @group(0) @binding(2) var<storage, read> bias: array<f32>;    // this part's channels
 @group(0) @binding(3) var<storage, read> res: array<RT>;      // this part: [ocs, od, oh, ow]
 @group(0) @binding(4) var<storage, read_write> y: array<YT>;
-// The residual and the output again, as vec4s, for OUT4.
+// The residual and the output again, as vec4s, for OUT4 (y is then an unbound dummy,
+// and y4 one without OUT4).
 @group(0) @binding(5) var<storage, read> res4: array<vec4<R4T>>;
 @group(0) @binding(6) var<storage, read_write> y4: array<vec4<Y4T>>;
 

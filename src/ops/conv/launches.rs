@@ -182,7 +182,7 @@ impl Conv {
         const_bind(&bias)
     }
 
-    /// Bindings 1-5 of both direct kernels: input part `pi`, the packed weights, the
+    /// Bindings 1-5 of conv.wgsl: input part `pi`, the packed weights, the
     /// bias, the residual and the output part `po`.
     fn bind_io(&self, l: Launch, pi: usize, po: usize, packed: &[f32], bias: &Bind) -> Launch {
         l.bind(Bind::Input { input: 0, part: pi })
@@ -300,21 +300,52 @@ impl Conv {
                     epilogue: self.epilogue(st.first, st.last),
                     partial: partial as u32,
                 };
-                let launch = Launch::new("conv_tiled.wgsl", entry, &params);
+                // vec4 stores where the rows allow them and the launch does not step
+                // through the f32 scratch (an f16 output's launches but a lone one).
+                // The output and residual are then bound only as vec4s: WebGPU forbids
+                // a writable binding that aliases another.
+                let vec_store = out4 && (!partial || (st.first && st.last));
+                let (y, y4) = if vec_store {
+                    (
+                        unused(),
+                        Bind::Output {
+                            output: 0,
+                            part: po,
+                        },
+                    )
+                } else {
+                    (
+                        Bind::Output {
+                            output: 0,
+                            part: po,
+                        },
+                        unused(),
+                    )
+                };
+                let (res, res4) = if vec_store {
+                    (unused(), self.residual_bind(po))
+                } else {
+                    (self.residual_bind(po), unused())
+                };
                 out.push(
-                    self.bind_io(launch, st.part, po, &packed, &bias)
+                    Launch::new("conv_tiled.wgsl", entry, &params)
+                        .bind(Bind::Input {
+                            input: 0,
+                            part: st.part,
+                        })
+                        .bind(const_bind(&packed))
+                        .bind(bias.clone())
+                        .bind(res)
+                        .bind(y)
                         .bind(Bind::Input {
                             input: 0,
                             part: st.part,
                         })
                         .bind(scratch.clone())
-                        .bind(Bind::Output {
-                            output: 0,
-                            part: po,
-                        })
-                        .bind(self.residual_bind(po))
+                        .bind(y4)
+                        .bind(res4)
                         .constant("ALIGNED", aligned as u8 as f64)
-                        .constant("OUT4", out4 as u8 as f64)
+                        .constant("OUT4", vec_store as u8 as f64)
                         .threads((st.blocks * per_block) as u64),
                 );
             }

@@ -417,19 +417,24 @@ impl Conv {
                 } else {
                     unused()
                 };
+                // With OUT4 the output is bound only as vec4s (WebGPU forbids a writable
+                // binding that aliases another), else only as scalars.
+                let y = Bind::Output {
+                    output: 0,
+                    part: po,
+                };
+                let (y, y4) = if plan.out4 {
+                    (unused(), y)
+                } else {
+                    (y, unused())
+                };
                 let l = Launch::new("winograd_output.wgsl", "main", &params)
                     .bind(m.clone())
                     .bind(biases[po].clone())
                     .bind(res.clone())
-                    .bind(Bind::Output {
-                        output: 0,
-                        part: po,
-                    })
-                    .bind(res.clone())
-                    .bind(Bind::Output {
-                        output: 0,
-                        part: po,
-                    })
+                    .bind(y)
+                    .bind(res)
+                    .bind(y4)
                     .constant("OUT4", plan.out4 as u8 as f64)
                     .threads((ocs.len() * nb.div_ceil(4)) as u64);
                 out.push(consts.iter().fold(l, |l, &(n, a)| l.constant(n, a)));
