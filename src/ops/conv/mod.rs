@@ -6,8 +6,13 @@
 //! - shaders/conv_tiled.wgsl with subgroups: blocks of 16 output channels per workgroup,
 //!   weights in a 64 KiB uniform array re-laid out at build time per launch as
 //!   `[blocks, IC chunk, kd, kh, kw, 16]`, shared through subgroupBroadcast. Entry
-//!   points for width-3 stride-1 kernels (`main_k3s1`), 1x1 kernels (`main_k1`, stride-1
-//!   ones flattened to one axis) and any other (`main`).
+//!   points for width-3 stride-1 kernels (`main_k3s1`), width-3 stride-2 (`main_k3s2`),
+//!   width-7 stride-2 (`main_k7s2`, the ResNet stem), 1x1 kernels (`main_k1`, stride-1
+//!   ones flattened to one axis) and any other (`main`); each runs a row's taps in one
+//!   loop iteration from the row's distinct inputs, and output rows of a multiple of 4
+//!   store vec4s (`OUT4`). On llvmpipe every storage access is a loop over the SIMD
+//!   lanes and every loop iteration writes the 64 accumulators back under the
+//!   execution mask, which is what these shapes save.
 //! - shaders/conv.wgsl otherwise: weights `[IC, kd, kh, kw, OC4]` (output channels
 //!   fastest, padded to a multiple of 4) as vec4 storage loads, 4 output channels x 4
 //!   consecutive outputs per thread; 1x1 stride-1 convs as one GEMM (pointwise.wgsl).
