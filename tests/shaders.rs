@@ -53,7 +53,10 @@ fn f16_storage_variants_are_valid() {
         println!("{name}: f16 bindings {bindings:?} valid");
     }
     assert!(generic >= 10, "only {generic} shaders take f16 tensors");
-    assert_eq!(dtype_bindings("conv_tiled.wgsl").unwrap(), vec![1, 4, 5, 6, 8, 9]);
+    assert_eq!(
+        dtype_bindings("conv_tiled.wgsl").unwrap(),
+        vec![1, 4, 5, 6, 8, 9]
+    );
 }
 
 #[test]
