@@ -51,10 +51,14 @@ struct Params {
 @group(0) @binding(8) var<storage, read_write> y4: array<vec4<Y4T>>;
 @group(0) @binding(9) var<storage, read> res4: array<vec4<R4T>>;
 
-// main_k3s1: input rows start on multiples of 4, padding 1 and output width = input
-// width, so a thread's 4 central inputs are one aligned vec4.
+// Input rows read as aligned vec4s (x4), as src/ops/conv/schedule.rs decides:
+// main_k3s1: rows of a multiple of 4, padding 1 and output width = input width, so a
+// thread's 4 central inputs are one vec4; main_k3s2: padding 1 and rows of a multiple
+// of 8, so its inputs 2 x0 .. 2 x0 + 7 are two vec4s; main_k1: stride 1 on flattened
+// positions of a multiple of 4.
 override ALIGNED: bool = false;
-// Output rows of a multiple of 4 and no `partial` steps (the op decides): a thread's 4
+// Output rows of a multiple of 4, in a launch that does not step through the f32
+// scratch `part` (the op decides; an f16 output's lone launch qualifies): a thread's 4
 // outputs are one aligned vec4, stored through y4 and res4 (y and res are then unbound
 // dummies, and the other way round without OUT4).
 override OUT4: bool = false;
@@ -149,8 +153,9 @@ fn out4(p: Pos, o: u32, acc: vec4<f32>, b: f32) {
     y4[idx] = vec4<Y4T>(v);
 }
 
-// store() for OUT4: vec4 loads and stores, the biases loaded by 8 lanes and broadcast
-// (on llvmpipe each storage access is a loop over the lanes). Every lane calls it.
+// store() for OUT4: vec4 loads and stores; each lane loads two biases and the block's
+// 16 are broadcast from lanes 0..7, instead of 16 loads a thread (on llvmpipe each
+// storage access is a loop over the lanes). Every lane calls it.
 fn store_aligned(p: Pos, acc: Acc, lane: u32) {
     let bv = block_bias(p, lane);
     let bl = bv.x;
@@ -298,19 +303,19 @@ fn main_k7s2(th: Thread, @builtin(subgroup_invocation_id) lane: u32) {
             let iz = i32(p.oz * params.g.sd + a) - i32(params.g.pd);
             for (var b = 0u; b < params.g.kh; b++) {
                 let row = input_row(ci, iz, i32(p.oy * params.g.sh + b) - i32(params.g.ph));
-                let w = p.wbase + ((ci * params.g.kd + a) * params.g.kh + b) * 7u;
+                let wr = p.wbase + ((ci * params.g.kd + a) * params.g.kh + b) * 7u;
                 // Inputs i0 .. i0 + 12.
                 let v0 = vec4<f32>(x_at(row, i0), x_at(row, i0 + 1), x_at(row, i0 + 2), x_at(row, i0 + 3));
                 let v1 = vec4<f32>(x_at(row, i0 + 4), x_at(row, i0 + 5), x_at(row, i0 + 6), x_at(row, i0 + 7));
                 let v2 = vec4<f32>(x_at(row, i0 + 8), x_at(row, i0 + 9), x_at(row, i0 + 10), x_at(row, i0 + 11));
                 let v3 = x_at(row, i0 + 12);
-                let w0 = weights(w, lane);
-                let w1 = weights(w + 1u, lane);
-                let w2 = weights(w + 2u, lane);
-                let w3 = weights(w + 3u, lane);
-                let w4 = weights(w + 4u, lane);
-                let w5 = weights(w + 5u, lane);
-                let w6 = weights(w + 6u, lane);
+                let w0 = weights(wr, lane);
+                let w1 = weights(wr + 1u, lane);
+                let w2 = weights(wr + 2u, lane);
+                let w3 = weights(wr + 3u, lane);
+                let w4 = weights(wr + 4u, lane);
+                let w5 = weights(wr + 5u, lane);
+                let w6 = weights(wr + 6u, lane);
                 // Tap c reads inputs c, c + 2, c + 4, c + 6.
                 var u = tap(acc, vec4<f32>(v0.x, v0.z, v1.x, v1.z), w0.x, w0.y);
                 u = tap(u, vec4<f32>(v0.y, v0.w, v1.y, v1.w), w1.x, w1.y);

@@ -53,6 +53,11 @@ pub fn par_rows(out: &mut [f32], row_len: usize, f: impl Fn(Range<usize>, &mut [
     if n == 0 {
         return;
     }
+    assert!(
+        out.len().is_multiple_of(row_len),
+        "{} values are no whole rows of {row_len}",
+        out.len()
+    );
     let per = n.div_ceil(threads().min(n)).max(1);
     let f = &f;
     std::thread::scope(|scope| {
@@ -69,18 +74,32 @@ pub struct Columns<'a> {
     ptr: SendPtr,
     len: usize,
     n: usize,
-    pub cols: Range<usize>,
+    cols: Range<usize>,
     _buffer: std::marker::PhantomData<&'a mut [f32]>,
 }
 
 impl Columns<'_> {
+    /// This worker's columns.
+    pub fn cols(&self) -> Range<usize> {
+        self.cols.clone()
+    }
+
     /// This worker's part of row `r`.
     pub fn row(&mut self, r: usize) -> &mut [f32] {
-        let start = r * self.n + self.cols.start;
-        assert!(start + self.cols.len() <= self.len, "row {r} out of range");
-        // SAFETY: in bounds (checked above); the workers' column ranges are disjoint and
-        // each `Columns` is used by one worker, so no element is aliased; `&mut self`
-        // keeps this worker's row slices from overlapping each other.
+        let start = r
+            .checked_mul(self.n)
+            .and_then(|s| s.checked_add(self.cols.start))
+            .filter(|s| {
+                s.checked_add(self.cols.len())
+                    .is_some_and(|e| e <= self.len)
+            });
+        let Some(start) = start else {
+            panic!("row {r} out of range");
+        };
+        // SAFETY: in bounds (checked above); the workers' column ranges are disjoint
+        // (`cols` is private, set only by `split_columns`) and each `Columns` is used by
+        // one worker, so no element is aliased; `&mut self` keeps this worker's row
+        // slices from overlapping each other.
         unsafe { std::slice::from_raw_parts_mut(self.ptr.get().add(start), self.cols.len()) }
     }
 }
@@ -98,7 +117,7 @@ pub fn par_columns<const K: usize>(
     split_columns(outs, n, unit, threads(), f)
 }
 
-/// [`par_columns`] on `workers` threads (1: all columns on the calling thread's worker).
+/// [`par_columns`] on `workers` scoped threads (1: all columns on one).
 pub fn split_columns<const K: usize>(
     outs: [&mut [f32]; K],
     n: usize,

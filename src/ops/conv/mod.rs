@@ -8,8 +8,9 @@
 //!   `[blocks, IC chunk, kd, kh, kw, 16]`, shared through subgroupBroadcast. Entry
 //!   points for width-3 stride-1 kernels (`main_k3s1`), width-3 stride-2 (`main_k3s2`),
 //!   width-7 stride-2 (`main_k7s2`, the ResNet stem), 1x1 kernels (`main_k1`, stride-1
-//!   ones flattened to one axis) and any other (`main`); each runs a row's taps in one
-//!   loop iteration from the row's distinct inputs, and output rows of a multiple of 4
+//!   ones flattened to one axis) and any other (`main`). The width-3 and width-7
+//!   entries run a row's taps in one loop iteration from the row's distinct inputs,
+//!   `main_k1` four input channels an iteration, and output rows of a multiple of 4
 //!   store vec4s (`OUT4`). On llvmpipe every storage access is a loop over the SIMD
 //!   lanes and every loop iteration writes the 64 accumulators back under the
 //!   execution mask, which is what these shapes save.
