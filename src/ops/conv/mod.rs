@@ -59,7 +59,8 @@ pub struct Conv {
     /// `SPHERE_NO_WINOGRAD` is set when the op is made).
     pub winograd: bool,
     /// The GPU Winograd path's bound on one block's transformed values; `None`: the
-    /// default ([`winograd_gpu::BLOCK_BYTES`]).
+    /// default ([`winograd_gpu::BLOCK_BYTES`]). `SPHERE_WINOGRAD_BLOCK_MIB` sets it when
+    /// the op is made.
     pub winograd_block_bytes: Option<usize>,
     /// The fewest input and output channels for which the GPU runs Winograd
     /// ([`winograd_gpu::MIN_CHANNELS`]; the cpu backend runs it at any count).
@@ -108,7 +109,7 @@ impl Conv {
             residual: false,
             out: DType::F32,
             winograd: super::winograd::enabled(),
-            winograd_block_bytes: None,
+            winograd_block_bytes: winograd_gpu::block_bytes_from_env(),
             winograd_min_channels: winograd_gpu::MIN_CHANNELS,
             winograd_weights: Default::default(),
         }

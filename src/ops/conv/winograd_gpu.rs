@@ -35,6 +35,30 @@ use crate::ops::{op_err, Launches};
 /// against 21.3-22.7 s with 64 MiB, two alternating pairs) and plan 49 MiB less.
 pub const BLOCK_BYTES: usize = 16 << 20;
 
+/// Environment variable overriding [`BLOCK_BYTES`] for the ops made after it is set, in
+/// MiB (a speed / memory trade-off, and for A/B runs).
+pub const BLOCK_ENV: &str = "SPHERE_WINOGRAD_BLOCK_MIB";
+
+/// The block bound `SPHERE_WINOGRAD_BLOCK_MIB` asks for, if any, read once. A value
+/// [`parse_block_mib`] refuses is reported on stderr and ignored.
+pub fn block_bytes_from_env() -> Option<usize> {
+    static PARSED: std::sync::OnceLock<Option<usize>> = std::sync::OnceLock::new();
+    *PARSED.get_or_init(|| {
+        let v = std::env::var(BLOCK_ENV).ok()?;
+        parse_block_mib(&v)
+            .map_err(|e| eprintln!("sphere: ignoring {BLOCK_ENV}: {e}"))
+            .ok()
+    })
+}
+
+/// Bytes for a block bound given in whole MiB, 1 to 1024.
+pub fn parse_block_mib(v: &str) -> Result<usize, String> {
+    match v.trim().parse::<usize>() {
+        Ok(mib @ 1..=1024) => Ok(mib << 20),
+        _ => Err(format!("{v:?} is not a whole number of MiB from 1 to 1024")),
+    }
+}
+
 /// The fewest input and output channels for which the GPU runs Winograd by default. On
 /// llvmpipe a 3D tile costs about 1.2 µs per input channel (input transform), 0.9 µs
 /// per output channel (output transform) and 11 ns per channel pair (products), the
@@ -441,5 +465,21 @@ impl Conv {
             }
         }
         Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::parse_block_mib;
+
+    #[test]
+    fn block_sizes_are_whole_mib_from_1_to_1024() {
+        assert_eq!(parse_block_mib("64"), Ok(64 << 20));
+        assert_eq!(parse_block_mib(" 1 "), Ok(1 << 20));
+        assert_eq!(parse_block_mib("1024"), Ok(1024 << 20));
+        for bad in ["0", "1025", "16.5", "-4", "", "16MiB"] {
+            let e = parse_block_mib(bad).unwrap_err();
+            assert!(e.contains(&format!("{bad:?}")), "{e}");
+        }
     }
 }
