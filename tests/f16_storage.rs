@@ -288,38 +288,8 @@ fn tpv_fusion_gather_and_head_read_f16() {
 
 #[test]
 fn lifting_reads_f16_features() {
-    use sphere::ops::lift::{Lift, PROJ_STRIDE};
-    let (t, c, hf, wf) = (2, 5, 5, 7);
-    let lift = Lift {
-        grid: [9, 7, 4],
-        origin: [0.0, 0.0, 0.0],
-        voxel_size: 1.0,
-        image: [hf * 16, wf * 16],
-        stride: 16.0,
-    };
-    // u = (8 y + 100) / (x + 0.5), v = (8 z + 20) / (x + 0.5): most voxels in view, the
-    // near ones outside; the second frame sees the scene shifted.
-    let mut proj = vec![0.0f32; t * PROJ_STRIDE];
-    for (f, shift) in [(0usize, 0.0f32), (1, 9.0)] {
-        let m = [
-            0.0,
-            8.0,
-            0.0,
-            100.0 + shift,
-            0.0,
-            0.0,
-            8.0,
-            20.0,
-            1.0,
-            0.0,
-            0.0,
-            0.5,
-        ];
-        proj[f * PROJ_STRIDE..f * PROJ_STRIDE + 12].copy_from_slice(&m);
-        proj[f * PROJ_STRIDE + 12] = 1.0;
-    }
-    let feats = half(&random_tensor(&[t, c, hf, wf], 140));
-    let ins = [feats, HostTensor::f32(&[t, PROJ_STRIDE], proj)];
+    let (lift, mut ins) = common::lift_case(5, 140);
+    ins[0] = half(&ins[0]);
     let got = check_outputs(
         common::ctx(),
         "lift of f16 features",

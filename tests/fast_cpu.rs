@@ -176,7 +176,6 @@ fn winograd_convolutions_match_the_direct_reference() {
 /// reference (each value is computed alone, in the same order).
 #[test]
 fn threaded_cpu_ops_equal_their_references_bit_for_bit() {
-    use sphere::ops::lift::{Lift, PROJ_STRIDE};
     use sphere::ops::pool::{MaxAxis, MaxPool2d};
     use sphere::ops::tpv::TpvFuse;
     use sphere::ops::upsample::Upsample3d;
@@ -188,40 +187,7 @@ fn threaded_cpu_ops_equal_their_references_bit_for_bit() {
         random_tensor(&[c, x, z], 53),
         random_tensor(&[c, x, y, z], 54),
     ];
-    // Lifting 2 frames of 5 x 7 features onto 9 x 7 x 4 voxels: u = (8 y + 100) / (x +
-    // 0.5), v = (8 z + 20) / (x + 0.5), the second frame shifted; near voxels out of
-    // view, taps past the feature map's edges.
-    let (t, hf, wf) = (2, 5, 7);
-    let lift = Lift {
-        grid: [9, 7, 4],
-        origin: [0.0, 0.0, 0.0],
-        voxel_size: 1.0,
-        image: [hf * 16, wf * 16],
-        stride: 16.0,
-    };
-    let mut proj = vec![0.0f32; t * PROJ_STRIDE];
-    for (f, shift) in [(0usize, 0.0f32), (1, 9.0)] {
-        let m = [
-            0.0,
-            8.0,
-            0.0,
-            100.0 + shift,
-            0.0,
-            0.0,
-            8.0,
-            20.0,
-            1.0,
-            0.0,
-            0.0,
-            0.5,
-        ];
-        proj[f * PROJ_STRIDE..f * PROJ_STRIDE + 12].copy_from_slice(&m);
-        proj[f * PROJ_STRIDE + 12] = 1.0;
-    }
-    let lift_ins = vec![
-        random_tensor(&[t, c, hf, wf], 60),
-        sphere::HostTensor::f32(&[t, PROJ_STRIDE], proj),
-    ];
+    let (lift, lift_ins) = common::lift_case(c, 60);
     let cases: Vec<(&str, Op, Vec<sphere::HostTensor>)> = vec![
         ("lift", Op::new(lift), lift_ins),
         (

@@ -168,6 +168,43 @@ pub fn run_node_outputs(
     (got, want)
 }
 
+/// Lifting 2 frames of `c` x 5 x 7 random features (seed `seed`) onto 9 x 7 x 4 voxels:
+/// u = (8 y + 100) / (x + 0.5), v = (8 z + 20) / (x + 0.5), the second frame shifted;
+/// most voxels in view, the near ones outside, some taps past the feature map's edges.
+/// Returns the op and its inputs (features, projections).
+pub fn lift_case(c: usize, seed: u64) -> (sphere::ops::lift::Lift, Vec<HostTensor>) {
+    use sphere::ops::lift::{Lift, PROJ_STRIDE};
+    let (t, hf, wf) = (2, 5, 7);
+    let lift = Lift {
+        grid: [9, 7, 4],
+        origin: [0.0, 0.0, 0.0],
+        voxel_size: 1.0,
+        image: [hf * 16, wf * 16],
+        stride: 16.0,
+    };
+    let mut proj = vec![0.0f32; t * PROJ_STRIDE];
+    for (f, shift) in [(0usize, 0.0f32), (1, 9.0)] {
+        let m = [
+            0.0,
+            8.0,
+            0.0,
+            100.0 + shift,
+            0.0,
+            0.0,
+            8.0,
+            20.0,
+            1.0,
+            0.0,
+            0.0,
+            0.5,
+        ];
+        proj[f * PROJ_STRIDE..f * PROJ_STRIDE + 12].copy_from_slice(&m);
+        proj[f * PROJ_STRIDE + 12] = 1.0;
+    }
+    let feats = sphere::selfcheck::random_tensor(&[t, c, hf, wf], seed);
+    (lift, vec![feats, HostTensor::f32(&[t, PROJ_STRIDE], proj)])
+}
+
 /// A fused head (`sh_degree` 1, 20 classes, `c` channels, x2 upsampling) on a random
 /// `[c, 9, 7, 4]` feature grid with `k` random Gaussians whose means lie within
 /// `spread` voxels of (4.5, 3.5, 2.0); returns the op and its inputs.
