@@ -305,27 +305,17 @@ impl Conv {
                 // The output and residual are then bound only as vec4s: WebGPU forbids
                 // a writable binding that aliases another.
                 let vec_store = out4 && (!partial || (st.first && st.last));
-                let (y, y4) = if vec_store {
-                    (
-                        unused(),
-                        Bind::Output {
-                            output: 0,
-                            part: po,
-                        },
-                    )
+                let bound = (
+                    Bind::Output {
+                        output: 0,
+                        part: po,
+                    },
+                    self.residual_bind(po),
+                );
+                let ((y, res), (y4, res4)) = if vec_store {
+                    ((unused(), unused()), bound)
                 } else {
-                    (
-                        Bind::Output {
-                            output: 0,
-                            part: po,
-                        },
-                        unused(),
-                    )
-                };
-                let (res, res4) = if vec_store {
-                    (unused(), self.residual_bind(po))
-                } else {
-                    (self.residual_bind(po), unused())
+                    (bound, (unused(), unused()))
                 };
                 out.push(
                     Launch::new("conv_tiled.wgsl", entry, &params)
