@@ -3,8 +3,10 @@
 // step loaded by lanes 0..7 (channels lane and 8 + lane) from the uniform array `w`
 // (binding 2 of both kernels) and shared by subgroupBroadcast.
 
-// The weights of the launch: 16 output channels a step, 64 KiB.
-@group(0) @binding(2) var<uniform> w: array<vec4<f32>, 4096>;
+// The weights of the launch: 16 output channels a step, 64 KiB: f32 bits, or with
+// HALF_W two f16 a word (the Winograd GEMM of an f16-storage conv), twice as many.
+@group(0) @binding(2) var<uniform> w: array<vec4<u32>, 4096>;
+override HALF_W: bool = false;
 
 // The 16 accumulator rows (output channels) x 4 columns (outputs along the last axis),
 // a struct passed by value so that it stays in registers.
@@ -45,5 +47,12 @@ fn tap(acc_in: Acc, xv: vec4<f32>, wl: f32, wh: f32) -> Acc {
 // This lane's weights of tap `i` of the chunk: channel lane%8 (wl) and 8 + lane%8 (wh).
 fn weights(i: u32, lane: u32) -> vec2<f32> {
     let wi = i * 16u + (lane & 7u);
-    return vec2<f32>(w[wi >> 2u][wi & 3u], w[(wi >> 2u) + 2u][wi & 3u]);
+    if (HALF_W) {
+        // Weight wi is the half wi & 1 of word wi / 2; channel 8 + c is 4 words on.
+        let s = wi & 1u;
+        let lo = unpack2x16float(w[wi >> 3u][(wi >> 1u) & 3u]);
+        let hi = unpack2x16float(w[(wi + 8u) >> 3u][((wi + 8u) >> 1u) & 3u]);
+        return vec2<f32>(lo[s], hi[s]);
+    }
+    return vec2<f32>(bitcast<f32>(w[wi >> 2u][wi & 3u]), bitcast<f32>(w[(wi >> 2u) + 2u][wi & 3u]));
 }

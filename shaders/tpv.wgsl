@@ -8,7 +8,7 @@
 #dtype TT 6
 #dtype FT 7
 
-struct Params { c: u32, x: u32, y: u32, z: u32, cosine: u32 }
+struct Params { c: u32, x: u32, y: u32, z: u32, cosine: u32, keep_tpv: u32 }
 
 // The Params words, read through `uniform_words` (common.wgsl): see there why.
 @group(0) @binding(0) var<uniform> words: array<vec4<u32>, 2>;
@@ -17,7 +17,7 @@ struct Params { c: u32, x: u32, y: u32, z: u32, cosine: u32 }
 @group(0) @binding(3) var<storage, read> f_yz: array<YZT>;   // [C, Y, Z]
 @group(0) @binding(4) var<storage, read> f_zx: array<ZXT>;   // [C, X, Z]
 @group(0) @binding(5) var<storage, read> f_voxel: array<VT>; // [C, X, Y, Z]
-@group(0) @binding(6) var<storage, read_write> f_tpv: array<TT>;
+@group(0) @binding(6) var<storage, read_write> f_tpv: array<TT>;   // with keep_tpv
 @group(0) @binding(7) var<storage, read_write> f_fused: array<FT>;
 @group(0) @binding(8) var<storage, read_write> m_sim: array<f32>;
 
@@ -25,7 +25,8 @@ struct Params { c: u32, x: u32, y: u32, z: u32, cosine: u32 }
 fn main(th: Thread) {
     let o = uniform_words(th.nwg);
     let a = words[o];
-    let params = Params(a.x, a.y, a.z, a.w, words[o + 1u].x);
+    let b = words[o + 1u];
+    let params = Params(a.x, a.y, a.z, a.w, b.x, b.y);
     let v = thread_id(th);
     let nv = params.x * params.y * params.z;
     if (v >= nv) { return; }
@@ -43,7 +44,7 @@ fn main(th: Thread) {
               + w1 * f32(f_yz[(c * params.y + y) * params.z + z])
               + w2 * f32(f_zx[(c * params.x + x) * params.z + z]);
         let a = f32(f_voxel[c * nv + v]);
-        f_tpv[c * nv + v] = TT(t);
+        if (params.keep_tpv != 0u) { f_tpv[c * nv + v] = TT(t); }
         f_fused[c * nv + v] = FT(a + t);
         dot += a * t;
         na += a * a;

@@ -17,7 +17,19 @@ struct Params {
 // The Params words, read through `uniform_words` (common.wgsl): see there why.
 @group(0) @binding(0) var<uniform> words: array<vec4<u32>, 2>;
 @group(0) @binding(1) var<storage, read> v: array<vec4<f32>>;     // [ξ, ic, stride]
-@group(0) @binding(2) var<storage, read> u: array<vec4<f32>>;     // [launch ξ, ic, oc4]
+// [launch ξ, ic, oc4] vec4s: f32 bits, or with HALF_U f16 (an f16-storage conv), two
+// vec4s a vec4 of words.
+@group(0) @binding(2) var<storage, read> u: array<vec4<u32>>;
+override HALF_U: bool = false;
+
+fn u_at(k: u32) -> vec4<f32> {
+    if (HALF_U) {
+        let q = u[k >> 1u];
+        let s = (k & 1u) * 2u;
+        return vec4<f32>(unpack2x16float(q[s]), unpack2x16float(q[s + 1u]));
+    }
+    return bitcast<vec4<f32>>(u[k]);
+}
 @group(0) @binding(3) var<storage, read_write> m: array<vec4<f32>>; // [ξ, oc, stride]
 
 @compute @workgroup_size(WG)
@@ -37,7 +49,7 @@ fn main(th: Thread) {
     let vrow = xi * params.ic * params.stride4 + col;
     let urow = lxi * params.ic * params.oc4 + oq;
     for (var ci = 0u; ci < params.ic; ci++) {
-        let wv = u[urow + ci * params.oc4];
+        let wv = u_at(urow + ci * params.oc4);
         let xv = v[vrow + ci * params.stride4];
         acc.r0 += wv.x * xv;
         acc.r1 += wv.y * xv;

@@ -17,6 +17,8 @@ struct Params {
     od: u32, oh: u32, ow: u32, nb: u32,
     // Tiles per axis; M's stride between rows (tiles per block, a multiple of 4).
     ntz: u32, nty: u32, ntx: u32, stride: u32,
+    // residual: 0 none, 1 from res / res4, 2 from y / y4 (the output is stored over
+    // the residual: each element is read right before this thread overwrites it).
     relu: u32, residual: u32, pad0: u32, pad1: u32,
 }
 
@@ -40,7 +42,8 @@ override OUT4: bool = false;
 // The epilogue on the 4 outputs from element `idx` (a multiple of 4).
 fn out4(p: Params, idx: u32, v: vec4<f32>, b: f32) {
     var val = v + b;
-    if (p.residual != 0u) { val += vec4<f32>(res4[idx / 4u]); }
+    if (p.residual == 1u) { val += vec4<f32>(res4[idx / 4u]); }
+    if (p.residual == 2u) { val += vec4<f32>(y4[idx / 4u]); }
     if (p.relu != 0u) { val = max(val, vec4<f32>(0.0)); }
     y4[idx / 4u] = vec4<Y4T>(val);
 }
@@ -131,7 +134,8 @@ fn main(th: Thread) {
                     if (z < p.od && yy < p.oh && xx < p.ow) {
                         let idx = o * plane + (z * p.oh + yy) * p.ow + xx;
                         var val = d[(a * AY + r) * AX + c][j] + b;
-                        if (p.residual != 0u) { val += f32(res[idx]); }
+                        if (p.residual == 1u) { val += f32(res[idx]); }
+                        if (p.residual == 2u) { val += f32(y[idx]); }
                         if (p.relu != 0u) { val = max(val, 0.0); }
                         y[idx] = YT(val);
                     }

@@ -55,6 +55,21 @@ impl Backend {
         })
     }
 
+    /// Executors for graphs that run one after another, never interleaved: on a GPU
+    /// they share their activation buffers ([`GpuExecutor::new_sharing`]).
+    pub fn executors_sharing(&self, graphs: Vec<Graph>) -> Result<Vec<Executor>, GraphError> {
+        Ok(match self {
+            Backend::Gpu(ctx) => GpuExecutor::new_sharing(ctx, graphs)?
+                .into_iter()
+                .map(|e| Executor::Gpu(Box::new(e)))
+                .collect(),
+            Backend::Cpu => graphs
+                .into_iter()
+                .map(|g| Ok(Executor::Cpu(CpuExecutor::fast(g)?)))
+                .collect::<Result<_, GraphError>>()?,
+        })
+    }
+
     /// "llvmpipe (Vulkan)" or "cpu".
     pub fn name(&self) -> String {
         match self {

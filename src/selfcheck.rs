@@ -97,7 +97,7 @@ pub fn graph() -> Result<(Graph, Vec<(ValueId, HostTensor)>), GraphError> {
         Conv::new(random_tensor(&[4, 8, 3, 3, 3], 10), None, 2, 1),
         &[v],
     )?;
-    let up = g.add("up", Upsample3d { factor: 2 }, &[d])?;
+    let up = g.add("up", Upsample3d::new(2), &[d])?;
     let t = g.add("tanh", UnaryOp::Tanh, &[up])?;
     let e = g.add("exp", UnaryOp::Exp, &[t])?;
     let m = g.add("mul", BinaryOp::Mul, &[e, up])?;

@@ -59,6 +59,57 @@ fn cpu_backend_matches_gpu_on_the_selfcheck_graph() {
     }
 }
 
+/// Two graphs run one after another in shared activation buffers (what the engine
+/// does with its image encoder and scene graph) give the bytes of separate executors,
+/// in any order of runs, and hold fewer buffer bytes than both plans.
+#[test]
+fn executors_sharing_buffers_give_the_bytes_of_separate_ones() {
+    let (first, first_inputs) = selfcheck::graph().unwrap();
+    // A second graph of other shapes: a 3x3 conv, then a softmax over its channels.
+    let mut second = Graph::new();
+    let x = second.input("x", &[5, 13, 11], DType::F32);
+    let conv = Conv::new(
+        random_tensor(&[6, 5, 3, 3], 81),
+        Some(random_values(6, 82)),
+        1,
+        1,
+    );
+    let y = second.add("conv", Op::new(conv), &[x]).unwrap();
+    let z = second.add("softmax", Op::new(Softmax), &[y]).unwrap();
+    second.output(z);
+    let x_value = random_tensor(&[5, 13, 11], 83);
+    let refs_a: Vec<_> = first_inputs.iter().map(|(id, t)| (*id, t)).collect();
+    let refs_b = [(x, &x_value)];
+
+    let mut alone_a = GpuExecutor::new(ctx(), first.clone()).unwrap();
+    let mut alone_b = GpuExecutor::new(ctx(), second.clone()).unwrap();
+    let want_a = outputs_bytes(&alone_a.run(&refs_a).unwrap());
+    let want_b = outputs_bytes(&alone_b.run(&refs_b).unwrap());
+
+    let mut pair = GpuExecutor::new_sharing(ctx(), vec![first, second]).unwrap();
+    let b = pair.pop().unwrap();
+    let a = pair.pop().unwrap();
+    let (mut a, mut b) = (a, b);
+    assert!(a.shares_buffers_with(&b) && !a.shares_buffers_with(&alone_a));
+    for e in [&mut a, &mut b] {
+        // Garbage left by the other graph must not matter: poison before each run.
+        e.set_poison(Some(0x7fc0_0001));
+    }
+    for _ in 0..2 {
+        assert_eq!(outputs_bytes(&b.run(&refs_b).unwrap()), want_b);
+        assert_eq!(outputs_bytes(&a.run(&refs_a).unwrap()), want_a);
+    }
+    let (pa, pb) = (
+        a.memory_plan().planned_bytes(),
+        b.memory_plan().planned_bytes(),
+    );
+    println!("shared {} bytes against {pa} + {pb}", a.arena_bytes());
+    assert_eq!(a.arena_bytes(), b.arena_bytes());
+    assert!(a.arena_bytes() >= pa.max(pb));
+    assert!(a.arena_bytes() < pa + pb);
+    assert_eq!(alone_a.arena_bytes(), pa);
+}
+
 #[test]
 fn planner_reuses_buffers_without_overlap() {
     let (graph, _) = selfcheck::graph().unwrap();

@@ -232,7 +232,7 @@ fn pools_upsampling_and_softmax_store_f16() {
     }
     for (shape, u) in [([3, 17, 13, 5], 2), ([2, 8, 8, 4], 4)] {
         let x = half(&random_tensor(&shape, 122));
-        let op = Op::new(Upsample3d { factor: u });
+        let op = Op::new(Upsample3d::new(u));
         check_outputs(
             common::ctx(),
             &format!("upsample x{u} {shape:?}"),
@@ -257,7 +257,8 @@ fn tpv_fusion_gather_and_head_read_f16() {
         half(&random_tensor(&[c, x, z], 133)),
     ];
     let fv = half(&random_tensor(&[c, x, y, z], 134));
-    for cosine in [true, false] {
+    // F_tpv is an output only when kept (the third output, after F_fused and M_sim).
+    for (cosine, keep_tpv) in [(true, true), (false, false), (true, false)] {
         let ins = [
             w.clone(),
             planes[0].clone(),
@@ -265,15 +266,16 @@ fn tpv_fusion_gather_and_head_read_f16() {
             planes[2].clone(),
             fv.clone(),
         ];
-        let op = Op::new(TpvFuse { cosine });
-        check_outputs(
+        let op = Op::new(TpvFuse { cosine, keep_tpv });
+        let outs = check_outputs(
             common::ctx(),
-            &format!("tpv cosine={cosine}"),
+            &format!("tpv cosine={cosine} keep_tpv={keep_tpv}"),
             op,
             &ins,
-            3,
+            2 + keep_tpv as usize,
             &[],
         );
+        assert_eq!(outs.len(), 2 + keep_tpv as usize);
     }
     // Gather copies f16 values into f32 rows: exact.
     let idx = HostTensor::u32(&[5], vec![0, 269, 3, 3, 5000]);

@@ -192,12 +192,12 @@ fn threaded_cpu_ops_equal_their_references_bit_for_bit() {
         ("lift", Op::new(lift), lift_ins),
         (
             "upsample x2",
-            Op::new(Upsample3d { factor: 2 }),
+            Op::new(Upsample3d::new(2)),
             vec![random_tensor(&[c, x, y, z], 55)],
         ),
         (
             "upsample x4",
-            Op::new(Upsample3d { factor: 4 }),
+            Op::new(Upsample3d::new(4)),
             vec![random_tensor(&[3, 5, 3, 2], 56)],
         ),
         (
@@ -221,13 +221,27 @@ fn threaded_cpu_ops_equal_their_references_bit_for_bit() {
         ),
         (
             "tpv fuse cosine",
-            Op::new(TpvFuse { cosine: true }),
+            Op::new(TpvFuse {
+                cosine: true,
+                keep_tpv: true,
+            }),
             tpv_ins.to_vec(),
         ),
         (
-            "tpv fuse dot",
-            Op::new(TpvFuse { cosine: false }),
+            "tpv fuse dot, no F_tpv",
+            Op::new(TpvFuse {
+                cosine: false,
+                keep_tpv: false,
+            }),
             tpv_ins.to_vec(),
+        ),
+        (
+            "upsample x2 adding a residual",
+            Op::new(Upsample3d::adding(2)),
+            vec![
+                random_tensor(&[c, x, y, z], 61),
+                random_tensor(&[c, 2 * x, 2 * y, 2 * z], 62),
+            ],
         ),
     ];
     for (label, op, ins) in cases {

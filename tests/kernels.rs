@@ -218,8 +218,18 @@ fn trilinear_upsample() {
     for (shape, u) in [([3, 17, 13, 5], 2), ([2, 8, 8, 4], 4), ([1, 5, 3, 1], 3)] {
         check(
             &format!("upsample x{u} {shape:?}"),
-            Op::new(Upsample3d { factor: u }),
+            Op::new(Upsample3d::new(u)),
             &[random_tensor(&shape, 24)],
+        );
+        // y = up(x) + r, the voxel branch's top-down sum.
+        let [c, x, y, z] = shape;
+        check(
+            &format!("upsample x{u} {shape:?} adding a residual"),
+            Op::new(Upsample3d::adding(u)),
+            &[
+                random_tensor(&shape, 25),
+                random_tensor(&[c, x * u, y * u, z * u], 26),
+            ],
         );
     }
 }
@@ -229,7 +239,7 @@ fn trilinear_matches_pytorch_by_hand() {
     // F.interpolate(x, scale_factor=2, mode="trilinear", align_corners=False) of a
     // [1,1,2,1,1] ramp [0, 1] along x gives [0, 0.25, 0.75, 1] (then repeated in y, z).
     let x = HostTensor::f32(&[1, 2, 1, 1], vec![0.0, 1.0]);
-    let (got, want) = run_both_on(ctx(), Op::new(Upsample3d { factor: 2 }), &[x]);
+    let (got, want) = run_both_on(ctx(), Op::new(Upsample3d::new(2)), &[x]);
     let expect = [
         0.0, 0.0, 0.0, 0.0, 0.25, 0.25, 0.25, 0.25, 0.75, 0.75, 0.75, 0.75, 1.0, 1.0, 1.0, 1.0,
     ];

@@ -10,6 +10,7 @@ mod common;
 use std::sync::Arc;
 
 use sphere::ops::conv::Conv;
+use sphere::ops::winograd;
 use sphere::ops::Op;
 use sphere::selfcheck::{random_tensor, random_values};
 use sphere::{DType, GpuContext, HostTensor};
@@ -112,6 +113,80 @@ fn winograd_2d_and_one_tap_axes() {
     common::check("3d k3x1x3 (direct)", Op::new(op), &[x]);
 }
 
+/// A residual block `y = relu(conv2(conv1(x)) + x)` whose x dies at conv2: the
+/// planner stores y over x (one buffer), the output transform reads the residual
+/// from y itself. The same values as the cpu backend's run (separate buffers) and the
+/// GPU run of a graph that still reads x afterwards (no aliasing), on both kernel
+/// families, with scalar and vec4 (OUT4) rows, in several blocks, in f32 and f16.
+#[test]
+fn winograd_output_written_over_its_residual() {
+    use sphere::graph::cpu::CpuExecutor;
+    use sphere::graph::gpu::GpuExecutor;
+    use sphere::ops::upsample::Upsample3d;
+    let c = 12;
+    for (dims, dtype) in [
+        ([13, 11, 7], DType::F32),
+        ([13, 11, 8], DType::F32),
+        ([9, 6, 8], DType::F16),
+    ] {
+        let block = 144 * c * 4 * 8; // 8 tiles a block: several blocks
+        let conv1 = conv(c, c, &[3, 3, 3], 1, 70).relu(true).storing(dtype);
+        let conv2 = conv(c, c, &[3, 3, 3], 1, 71)
+            .relu(true)
+            .with_residual(true)
+            .winograd_block_bytes(block)
+            .storing(dtype);
+        let x_value = input(c, &dims, 72);
+        let x_value = if dtype == DType::F16 {
+            half(&x_value)
+        } else {
+            x_value
+        };
+        let graph = |keep_x: bool| {
+            let mut g = sphere::Graph::new();
+            let x = g.input("x", &x_value.shape, dtype);
+            let h = g.add("conv1", Op::new(conv1.clone()), &[x]).unwrap();
+            let y = g.add("conv2", Op::new(conv2.clone()), &[h, x]).unwrap();
+            g.output(y);
+            if keep_x {
+                // A later reader of x, which conv2 must then not overwrite: an upsample
+                // by 1 (a copy).
+                let later = g.add("later", Op::new(Upsample3d::new(1)), &[x]).unwrap();
+                g.output(later);
+            }
+            (g, x)
+        };
+        let (g, x) = graph(false);
+        let want = CpuExecutor::new(g.clone())
+            .unwrap()
+            .run(&[(x, &x_value)])
+            .unwrap();
+        for ctx in [common::ctx(), common::plain_ctx()] {
+            let mut e = GpuExecutor::new(ctx, g.clone()).unwrap();
+            let plan = e.memory_plan();
+            let (xv, yv) = (x, g.outputs[0]);
+            assert_eq!(plan.slot(xv, 0), plan.slot(yv, 0), "{dims:?}: y over x");
+            let got = e.run(&[(x, &x_value)]).unwrap();
+            let label = format!("in place {dims:?} {dtype:?}");
+            // f16: two convs of f16 storage and f16 transformed weights on the GPU
+            // against the cpu backend's f32 weights.
+            let rtol = if dtype == DType::F16 { 1.6e-2 } else { RTOL };
+            common::assert_close(&label, &cast(&got[0]), &cast(&want[0]), 1e-5, rtol);
+
+            let (g2, x2) = graph(true);
+            let mut e2 = GpuExecutor::new(ctx, g2.clone()).unwrap();
+            let plan = e2.memory_plan();
+            assert_ne!(plan.slot(x2, 0), plan.slot(g2.outputs[0], 0));
+            let got2 = e2.run(&[(x2, &x_value)]).unwrap();
+            assert_eq!(
+                got2[0], got[0],
+                "{label}: the same bytes as without aliasing"
+            );
+            assert_eq!(cast(&got2[1]), cast(&x_value), "{label}: x intact");
+        }
+    }
+}
+
 #[test]
 fn winograd_residual_and_many_blocks() {
     let c = 12;
@@ -185,13 +260,21 @@ fn half(t: &HostTensor) -> HostTensor {
     sphere::ops::cast::cast_cpu(t, DType::F16)
 }
 
-/// f16 storage: f16 input, residual and output, the transforms and products in f32.
-/// Within one f16 step of the reference (which sums the same f16 values in f32).
+/// f16 storage: f16 input, residual and output, and f16 transformed weights (half the
+/// device bytes); the transforms and products in f32. Within one f16 step of a CPU
+/// Winograd convolution on the same f16-rounded transformed weights, and within
+/// 1.2e-2 of the output's scale of the direct f32 reference (measured: 4.9e-3 and
+/// 8.3e-3; F(4, 3)'s transforms, with coefficients up to 8, amplify the weights'
+/// rounding).
 #[test]
 fn winograd_with_f16_storage() {
-    // [9, 7, 6]: tiles one by one; [5, 6, 16]: whole rows as vec4s (ROWS) of f16.
-    for (i, dims) in [[9, 7, 6], [5, 6, 16]].into_iter().enumerate() {
-        check_f16(10, 14, dims, 80 + 3 * i as u64);
+    // [9, 7, 6]: tiles one by one; [5, 6, 16]: whole rows as vec4s (ROWS) of f16;
+    // 40 input channels: several input channels a GEMM step and a second launch.
+    for (i, (ic, dims)) in [(10, [9, 7, 6]), (10, [5, 6, 16]), (40, [3, 5, 9])]
+        .into_iter()
+        .enumerate()
+    {
+        check_f16(ic, 14, dims, 80 + 3 * i as u64);
     }
 }
 
@@ -202,11 +285,26 @@ fn check_f16(ic: usize, oc: usize, dims: [usize; 3], seed: u64) {
         .relu(true)
         .with_residual(true)
         .storing(DType::F16);
-    assert_eq!(op.gpu_winograd(&x.shape).unwrap().rows, dims[2] == 16);
+    let plan = op.gpu_winograd(&x.shape).unwrap();
+    assert_eq!(plan.rows, dims[2] == 16);
+    // The reference: the CPU Winograd convolution on the f16-rounded weights.
+    let g = op.geom(&x.shape).unwrap();
+    let w = op.weight.as_f32();
+    let u: Vec<f32> = winograd::transform_weights(w, g.oc, g.ic, g.k, &plan.axes)
+        .iter()
+        .map(|&v| half::f16::from_f32(v).to_f32())
+        .collect();
+    let rounded = cast(&half(&winograd::conv(
+        &op,
+        plan.axes,
+        &u,
+        &cast(&x),
+        Some(&cast(&r)),
+    )));
     for ctx in [common::ctx(), common::plain_ctx()] {
-        let (got, want) = common::run_both_on(ctx, Op::new(op.clone()), &[x.clone(), r.clone()]);
+        let (got, direct) = common::run_both_on(ctx, Op::new(op.clone()), &[x.clone(), r.clone()]);
         assert_eq!(got.dtype(), DType::F16);
-        let (g, w) = (cast(&got).as_f32().to_vec(), cast(&want).as_f32().to_vec());
+        let (g, w) = (cast(&got).as_f32().to_vec(), rounded.as_f32().to_vec());
         let max = w.iter().fold(0.0f32, |m, v| m.max(v.abs()));
         let mut differ = 0;
         for (a, b) in g.iter().zip(&w) {
@@ -219,6 +317,13 @@ fn check_f16(ic: usize, oc: usize, dims: [usize; 3], seed: u64) {
             w.len()
         );
         assert!(differ * 20 < w.len(), "{differ} of {} differ", w.len());
+        common::assert_close(
+            &format!("f16 winograd {dims:?} against the f32 direct reference"),
+            &cast(&got),
+            &cast(&direct),
+            1e-3,
+            1.2e-2,
+        );
     }
 }
 

@@ -42,19 +42,20 @@ fn upload(device: &wgpu::Device, label: &str, bytes: &[u8]) -> wgpu::Buffer {
     })
 }
 
-impl Buffers {
-    /// Allocates the plan's slots and uploads the graph's constant values.
-    pub fn new(
-        device: &wgpu::Device,
-        graph: &Graph,
-        descs: &[TensorDesc],
-        plan: &MemoryPlan,
-    ) -> Self {
+/// Activation buffers, one per slot of a memory plan, or shared by the plans of
+/// several executors whose runs never overlap ([`super::planner::share`]).
+pub struct SlotArena {
+    pub buffers: Vec<wgpu::Buffer>,
+    /// Their bytes in all.
+    pub bytes: u64,
+}
+
+impl SlotArena {
+    pub fn new(device: &wgpu::Device, slot_bytes: &[u64]) -> Self {
         let usage = wgpu::BufferUsages::STORAGE
             | wgpu::BufferUsages::COPY_DST
             | wgpu::BufferUsages::COPY_SRC;
-        let slots = plan
-            .slot_bytes
+        let buffers = slot_bytes
             .iter()
             .enumerate()
             .map(|(i, &size)| {
@@ -66,6 +67,27 @@ impl Buffers {
                 })
             })
             .collect();
+        Self {
+            buffers,
+            bytes: slot_bytes.iter().sum(),
+        }
+    }
+}
+
+impl Buffers {
+    /// Takes the plan's slot buffers (`slots[s]` for slot `s`, at least its size) and
+    /// uploads the graph's constant values.
+    pub fn new(
+        device: &wgpu::Device,
+        graph: &Graph,
+        descs: &[TensorDesc],
+        plan: &MemoryPlan,
+        slots: Vec<wgpu::Buffer>,
+    ) -> Self {
+        debug_assert!(slots
+            .iter()
+            .zip(&plan.slot_bytes)
+            .all(|(b, &n)| b.size() >= n));
         let mut b = Self {
             slots,
             consts: Vec::new(),

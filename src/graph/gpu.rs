@@ -8,9 +8,9 @@
 
 use std::sync::{Arc, Mutex};
 
-use super::bind::{Binder, Buffers};
+use super::bind::{Binder, Buffers, SlotArena};
 use super::dispatch::{self, DeviceLimits};
-use super::planner::MemoryPlan;
+use super::planner::{self, MemoryPlan};
 use super::profile::{pass_seconds, GpuTimer, NodeTime, Profile};
 use super::storage::{self, part_of};
 use super::{Graph, GraphError, ValueId};
@@ -36,6 +36,8 @@ pub struct GpuExecutor {
     graph: Graph,
     descs: Vec<TensorDesc>,
     plan: MemoryPlan,
+    /// The activation buffers, this executor's own or shared ([`GpuExecutor::new_sharing`]).
+    arena: Arc<SlotArena>,
     buffers: Buffers,
     steps: Vec<Step>,
     readback: Vec<(ValueId, Vec<wgpu::Buffer>)>,
@@ -48,9 +50,20 @@ impl GpuExecutor {
     /// Plans, allocates and records everything a run needs. Device errors (out of
     /// memory, validation, a lost device) come back as errors, not panics.
     pub fn new(ctx: &Arc<GpuContext>, graph: Graph) -> Result<Self, GraphError> {
+        let mut one = Self::new_sharing(ctx, vec![graph])?;
+        Ok(one.pop().expect("one graph, one executor"))
+    }
+
+    /// Executors for graphs that are run one after another, never interleaved (each
+    /// run reads back its outputs before the next starts, as the engine's image
+    /// encoder and scene graph do): their activations share one set of buffers
+    /// ([`planner::share`]), so the device holds the larger plan, not both. Nothing
+    /// an executor leaves in its buffers survives another's run; a run's inputs are
+    /// written at its start.
+    pub fn new_sharing(ctx: &Arc<GpuContext>, graphs: Vec<Graph>) -> Result<Vec<Self>, GraphError> {
         let mut inner = None;
         let result = ctx.scoped(|| {
-            inner = Some(Self::build(ctx, graph));
+            inner = Some(Self::build_all(ctx, graphs));
             Ok(())
         });
         match (result, inner) {
@@ -60,15 +73,41 @@ impl GpuExecutor {
         }
     }
 
-    fn build(ctx: &Arc<GpuContext>, graph: Graph) -> Result<Self, GraphError> {
-        let order = graph.topo_order()?;
-        let device = &ctx.device;
-        let descs = storage::describe(&graph, ctx.max_binding())?;
-        let plan = storage::plan(&graph, &order, &descs);
+    fn build_all(ctx: &Arc<GpuContext>, graphs: Vec<Graph>) -> Result<Vec<Self>, GraphError> {
+        let mut planned = Vec::with_capacity(graphs.len());
+        for graph in graphs {
+            let order = graph.topo_order()?;
+            let mut descs = storage::describe(&graph, ctx.max_binding())?;
+            storage::mark_in_place(&graph, &order, &mut descs);
+            let plan = storage::plan(&graph, &order, &descs);
+            planned.push((graph, order, descs, plan));
+        }
+        let shared = planner::share(&planned.iter().map(|p| &p.3).collect::<Vec<_>>());
         // Refuse what the device cannot hold before allocating anything.
-        storage::check_fits(&plan, ctx.limits.max_buffer_size, ctx.memory_budget)?;
+        storage::check_fits(&shared.bytes, ctx.limits.max_buffer_size, ctx.memory_budget)?;
+        let arena = Arc::new(SlotArena::new(&ctx.device, &shared.bytes));
+        planned
+            .into_iter()
+            .zip(&shared.of_plan)
+            .map(|((graph, order, descs, plan), slots)| {
+                Self::build(ctx, graph, order, descs, plan, arena.clone(), slots)
+            })
+            .collect()
+    }
+
+    fn build(
+        ctx: &Arc<GpuContext>,
+        graph: Graph,
+        order: Vec<usize>,
+        descs: Vec<TensorDesc>,
+        plan: MemoryPlan,
+        arena: Arc<SlotArena>,
+        slots: &[usize],
+    ) -> Result<Self, GraphError> {
+        let device = &ctx.device;
         let resolved = dispatch::resolve(&graph, &order, &descs, DeviceLimits::of(ctx))?;
-        let mut buffers = Buffers::new(device, &graph, &descs, &plan);
+        let slots = slots.iter().map(|&k| arena.buffers[k].clone()).collect();
+        let mut buffers = Buffers::new(device, &graph, &descs, &plan, slots);
         let steps = Self::prepare(ctx, &graph, &descs, &mut buffers, resolved)?;
         let readback = graph
             .outputs
@@ -96,6 +135,7 @@ impl GpuExecutor {
             graph,
             descs,
             plan,
+            arena,
             buffers,
             steps,
             readback,
@@ -179,6 +219,17 @@ impl GpuExecutor {
 
     pub fn memory_plan(&self) -> &MemoryPlan {
         &self.plan
+    }
+
+    /// Bytes of the activation buffers this executor binds (with
+    /// [`GpuExecutor::new_sharing`], the group's, at least this plan's).
+    pub fn arena_bytes(&self) -> u64 {
+        self.arena.bytes
+    }
+
+    /// Whether `other` runs in the same activation buffers ([`GpuExecutor::new_sharing`]).
+    pub fn shares_buffers_with(&self, other: &GpuExecutor) -> bool {
+        Arc::ptr_eq(&self.arena, &other.arena)
     }
 
     /// Bytes of constants (weights) on the device.

@@ -48,11 +48,14 @@ impl MemoryPlan {
 }
 
 /// Plans buffers for the non-constant values of `graph` run in `order`;
-/// `part_bytes(value)` gives the byte size of each part of a value.
+/// `part_bytes(value)` gives the byte size of each part of a value, and `over(value)`
+/// the input an in-place output is stored over: such an output gets no buffer of its
+/// own but that input's, held until the output's last use.
 pub fn plan(
     graph: &Graph,
     order: &[usize],
     part_bytes: impl Fn(ValueId) -> Vec<u64>,
+    over: impl Fn(ValueId) -> Option<ValueId>,
 ) -> MemoryPlan {
     let steps = order.len() as i64;
     let mut step_of_node = vec![0i64; graph.nodes.len()];
@@ -68,7 +71,12 @@ pub fn plan(
     for v in &graph.outputs {
         last_use[v.0] = steps;
     }
-    let mut requests = Vec::new();
+    let mut requests: Vec<Request> = Vec::new();
+    // The first request of each value's parts, and the in-place outputs with the value
+    // whose buffers they use (inputs come before their node's outputs, so that value's
+    // requests exist when its output is met; chains resolve to the first).
+    let mut first_request = vec![usize::MAX; graph.values.len()];
+    let mut stored_over: Vec<(usize, usize)> = Vec::new();
     for (i, value) in graph.values.iter().enumerate() {
         let first = match value.kind {
             ValueKind::Const(_) => continue,
@@ -76,6 +84,21 @@ pub fn plan(
             ValueKind::Computed { node } => step_of_node[node],
         };
         let last = last_use[i].max(first);
+        if let Some(input) = over(ValueId(i)) {
+            let root = stored_over
+                .iter()
+                .find(|&&(v, _)| v == input.0)
+                .map_or(input.0, |&(_, r)| r);
+            let r0 = first_request[root];
+            for (part, bytes) in part_bytes(ValueId(i)).into_iter().enumerate() {
+                let r = &mut requests[r0 + part];
+                assert!(r.value.0 == root && r.part == part && r.bytes >= bytes);
+                r.last = r.last.max(last);
+            }
+            stored_over.push((i, root));
+            continue;
+        }
+        first_request[i] = requests.len();
         for (part, bytes) in part_bytes(ValueId(i)).into_iter().enumerate() {
             requests.push(Request {
                 value: ValueId(i),
@@ -125,9 +148,101 @@ pub fn plan(
         slot_users[s].push(r);
         slot_of[r] = s;
     }
+    // The in-place outputs take their root's slots.
+    for &(i, root) in &stored_over {
+        let value = &graph.values[i];
+        let ValueKind::Computed { node } = value.kind else {
+            unreachable!("an in-place output is computed");
+        };
+        let first = step_of_node[node];
+        for (part, bytes) in part_bytes(ValueId(i)).into_iter().enumerate() {
+            let slot = slot_of[first_request[root] + part];
+            requests.push(Request {
+                value: ValueId(i),
+                part,
+                bytes,
+                first,
+                last: last_use[i].max(first),
+            });
+            slot_of.push(slot);
+        }
+    }
     MemoryPlan {
         requests,
         slot_of,
         slot_bytes,
+    }
+}
+
+/// Buffers shared by the plans of graphs that never run at the same time (the engine's
+/// image encoder and scene graph): the k-th largest slot of every plan uses buffer k,
+/// which is as large as the largest of them. The total is then the sum over k of the
+/// largest k-th slot, not the sum of every plan's slots.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct SharedSlots {
+    /// Bytes of each shared buffer, largest first.
+    pub bytes: Vec<u64>,
+    /// For each plan, the shared buffer of each of its slots.
+    pub of_plan: Vec<Vec<usize>>,
+}
+
+impl SharedSlots {
+    pub fn total(&self) -> u64 {
+        self.bytes.iter().sum()
+    }
+}
+
+/// Shares buffers between plans whose graphs run one after another.
+pub fn share(plans: &[&MemoryPlan]) -> SharedSlots {
+    let mut bytes: Vec<u64> = Vec::new();
+    let mut of_plan = Vec::with_capacity(plans.len());
+    for plan in plans {
+        let mut by_size: Vec<usize> = (0..plan.slot_bytes.len()).collect();
+        by_size.sort_by(|&a, &b| plan.slot_bytes[b].cmp(&plan.slot_bytes[a]).then(a.cmp(&b)));
+        let mut shared = vec![0; plan.slot_bytes.len()];
+        for (rank, &slot) in by_size.iter().enumerate() {
+            if rank == bytes.len() {
+                bytes.push(0);
+            }
+            bytes[rank] = bytes[rank].max(plan.slot_bytes[slot]);
+            shared[slot] = rank;
+        }
+        of_plan.push(shared);
+    }
+    SharedSlots { bytes, of_plan }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn plan_of(slot_bytes: &[u64]) -> MemoryPlan {
+        MemoryPlan {
+            slot_bytes: slot_bytes.to_vec(),
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn shared_slots_pair_the_plans_slots_by_size() {
+        let (a, b) = (plan_of(&[16, 64, 4]), plan_of(&[8, 32, 32, 2, 1]));
+        let s = share(&[&a, &b]);
+        // Ranks: 64|32, 16|32, 4|8, -|2, -|1.
+        assert_eq!(s.bytes, vec![64, 32, 8, 2, 1]);
+        assert_eq!(s.of_plan, vec![vec![1, 0, 2], vec![2, 0, 1, 3, 4]]);
+        assert_eq!(s.total(), 107);
+        assert!(s.total() < a.planned_bytes() + b.planned_bytes());
+        for (plan, map) in [&a, &b].iter().zip(&s.of_plan) {
+            // Every slot gets a buffer at least its size, no two slots the same one.
+            for (slot, &buf) in map.iter().enumerate() {
+                assert!(s.bytes[buf] >= plan.slot_bytes[slot]);
+            }
+            let mut seen = map.clone();
+            seen.sort_unstable();
+            seen.dedup();
+            assert_eq!(seen.len(), map.len());
+        }
+        // One plan alone keeps its own sizes.
+        assert_eq!(share(&[&b]).total(), b.planned_bytes());
     }
 }

@@ -4,7 +4,7 @@
 //! anything is allocated.
 
 use super::planner::{self, MemoryPlan};
-use super::{Graph, GraphError, ValueId};
+use super::{Graph, GraphError, ValueId, ValueKind};
 use crate::gpu::GpuError;
 use crate::ops::launch::{split_rows, TensorDesc};
 
@@ -26,9 +26,45 @@ pub fn describe(graph: &Graph, max_binding: u64) -> Result<Vec<TensorDesc>, Grap
                 shape: v.shape.clone(),
                 dtype: v.dtype,
                 parts,
+                over_input: None,
             })
         })
         .collect()
+}
+
+/// Marks the outputs stored over an input of their node ([`TensorDesc::over_input`]):
+/// where the op offers it ([`crate::ops::Op::in_place`]), the input is a computed
+/// value or a graph input that no later node reads and that is not a graph output, it
+/// is bound only once in that node, and both are stored alike.
+pub fn mark_in_place(graph: &Graph, order: &[usize], descs: &mut [TensorDesc]) {
+    let mut last_use = vec![None; graph.values.len()];
+    for (s, &n) in order.iter().enumerate() {
+        for v in &graph.nodes[n].inputs {
+            last_use[v.0] = Some(s);
+        }
+    }
+    for (s, &n) in order.iter().enumerate() {
+        let node = &graph.nodes[n];
+        let metas: Vec<_> = node
+            .inputs
+            .iter()
+            .map(|v| (graph.value(*v).shape.as_slice(), graph.value(*v).dtype))
+            .collect();
+        let Some((o, i)) = node.op.in_place(&metas) else {
+            continue;
+        };
+        let (vin, vout) = (node.inputs[i], node.outputs[o]);
+        let ok = !matches!(graph.value(vin).kind, ValueKind::Const(_))
+            && last_use[vin.0] == Some(s)
+            && !graph.outputs.contains(&vin)
+            && node.inputs.iter().filter(|&&v| v == vin).count() == 1
+            && descs[vin.0].shape == descs[vout.0].shape
+            && descs[vin.0].dtype == descs[vout.0].dtype
+            && descs[vin.0].parts == descs[vout.0].parts;
+        if ok {
+            descs[vout.0].over_input = Some(i);
+        }
+    }
 }
 
 /// Bytes of a buffer holding part `part` of `d`: whole 32-bit words, at least one.
@@ -37,23 +73,36 @@ pub fn part_bytes(d: &TensorDesc, part: usize) -> u64 {
     ((n * d.dtype.size()) as u64).div_ceil(4).max(1) * 4
 }
 
-/// The slots of the non-constant values of `graph` run in `order`.
+/// The slots of the non-constant values of `graph` run in `order`; an output marked
+/// [`TensorDesc::over_input`] gets its input's slots.
 pub fn plan(graph: &Graph, order: &[usize], descs: &[TensorDesc]) -> MemoryPlan {
-    planner::plan(graph, order, |v: ValueId| {
-        let d = &descs[v.0];
-        (0..d.parts.len()).map(|p| part_bytes(d, p)).collect()
-    })
+    let over = |v: ValueId| {
+        let i = descs[v.0].over_input?;
+        match graph.value(v).kind {
+            ValueKind::Computed { node } => Some(graph.nodes[node].inputs[i]),
+            _ => None,
+        }
+    };
+    planner::plan(
+        graph,
+        order,
+        |v: ValueId| {
+            let d = &descs[v.0];
+            (0..d.parts.len()).map(|p| part_bytes(d, p)).collect()
+        },
+        over,
+    )
 }
 
-/// Refuses a plan the device cannot hold: a slot over `max_buffer_size`, or more
-/// activation bytes than `budget`. (wgpu would report either as an uncaptured error,
-/// a panic, once allocating.)
+/// Refuses slot buffers (`slot_bytes`: a plan's, or those shared by several plans) the
+/// device cannot hold: one over `max_buffer_size`, or more activation bytes than
+/// `budget`. (wgpu would report either as an uncaptured error, a panic, once allocating.)
 pub fn check_fits(
-    plan: &MemoryPlan,
+    slot_bytes: &[u64],
     max_buffer_size: u64,
     budget: Option<u64>,
 ) -> Result<(), GraphError> {
-    if let Some(&big) = plan.slot_bytes.iter().max() {
+    if let Some(&big) = slot_bytes.iter().max() {
         if big > max_buffer_size {
             return Err(GraphError::Gpu(GpuError::Validation(format!(
                 "a buffer of {big} bytes exceeds the device's max_buffer_size of \
@@ -61,7 +110,7 @@ pub fn check_fits(
             ))));
         }
     }
-    let total = plan.planned_bytes();
+    let total: u64 = slot_bytes.iter().sum();
     if let Some(budget) = budget {
         if total > budget {
             return Err(GraphError::Gpu(GpuError::Validation(format!(
@@ -131,12 +180,83 @@ mod tests {
         let descs = describe(&g, 1 << 20).unwrap();
         let plan = plan(&g, &order, &descs);
         assert_eq!(plan.planned_bytes(), 600 + 44);
-        assert!(check_fits(&plan, 1 << 20, None).is_ok());
-        let err = check_fits(&plan, 100, None).unwrap_err().to_string();
+        assert!(check_fits(&plan.slot_bytes, 1 << 20, None).is_ok());
+        let err = check_fits(&plan.slot_bytes, 100, None)
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("a buffer of 600 bytes exceeds"), "{err}");
-        let err = check_fits(&plan, 1 << 20, Some(100))
+        let err = check_fits(&plan.slot_bytes, 1 << 20, Some(100))
             .unwrap_err()
             .to_string();
         assert!(err.contains("644 bytes of activations"), "{err}");
+    }
+
+    /// `h = conv1(x)`, `y = conv2(h) + r` (Winograd 3x3x3 convs); `r` is `x`, or a
+    /// second input, and `later` nodes read the residual after conv2.
+    fn residual_block(r_is_x: bool, later: bool, x_too: bool) -> (Graph, ValueId, ValueId) {
+        use crate::ops::conv::Conv;
+        use crate::ops::Op;
+        use crate::selfcheck::random_tensor;
+        let conv = |seed| {
+            Conv::new(random_tensor(&[3, 3, 3, 3, 3], seed), None, 1, 1).winograd_min_channels(1)
+        };
+        let mut g = Graph::new();
+        let x = g.input("x", &[3, 5, 5, 5], DType::F32);
+        let r = if r_is_x {
+            x
+        } else {
+            g.input("r", &[3, 5, 5, 5], DType::F32)
+        };
+        let h = g.add("conv1", Op::new(conv(1)), &[x]).unwrap();
+        // `x_too`: conv2 reads the residual as its input as well.
+        let input = if x_too { r } else { h };
+        let y = g
+            .add("conv2", Op::new(conv(2).with_residual(true)), &[input, r])
+            .unwrap();
+        g.output(y);
+        if later {
+            let z = g.add("later", Op::new(conv(3)), &[r]).unwrap();
+            g.output(z);
+        }
+        (g, r, y)
+    }
+
+    #[test]
+    fn outputs_are_stored_over_residuals_that_die_there() {
+        for (r_is_x, later, x_too, expect) in [
+            (true, false, false, true),
+            (false, false, false, true),
+            (true, true, false, false),
+            (false, false, true, false),
+        ] {
+            let (g, r, y) = residual_block(r_is_x, later, x_too);
+            let order = g.topo_order().unwrap();
+            let mut descs = describe(&g, 1 << 20).unwrap();
+            mark_in_place(&g, &order, &mut descs);
+            let case = format!("r_is_x {r_is_x}, later {later}, x_too {x_too}");
+            assert_eq!(descs[y.0].over_input.is_some(), expect, "{case}");
+            let p = plan(&g, &order, &descs);
+            assert_eq!(p.slot(r, 0) == p.slot(y, 0), expect, "{case}");
+            // No slot holds two values at once, in-place pairs aside.
+            for (a, ra) in p.requests.iter().enumerate() {
+                for (b, rb) in p.requests.iter().enumerate().skip(a + 1) {
+                    let pair = [ra.value, rb.value];
+                    let aliased = expect && pair.contains(&r) && pair.contains(&y);
+                    if p.slot_of[a] == p.slot_of[b] && !aliased {
+                        assert!(ra.last < rb.first || rb.last < ra.first, "{case}: overlap");
+                    }
+                }
+            }
+            // The residual's buffer is held until y's last use (the graph's end).
+            if expect {
+                let held = p
+                    .requests
+                    .iter()
+                    .find(|q| q.value == r)
+                    .map(|q| q.last)
+                    .unwrap();
+                assert_eq!(held, order.len() as i64, "{case}");
+            }
+        }
     }
 }

@@ -311,8 +311,9 @@ pub fn model_graphs(
     let mut b = Builder::new(&mut g, weights, options.precision.storage());
     let (f_lift, fov) = lift::lift(&mut b, cfg, features, projections)?;
     let f3d = lift::fuse(&mut b, cfg, f_lift, occupancy)?;
+    let planes = tpv::tpv_planes(&mut b, f3d)?;
     let f_voxel = voxel::voxel_branch(&mut b, f3d)?;
-    let (f_fused, m_sim) = tpv::tpv_branch(&mut b, cfg, f3d, f_voxel)?;
+    let (f_fused, m_sim) = tpv::tpv_fuse(&mut b, cfg, planes, f_voxel, options.keep_stages)?;
     let (p_anc, f_anc, gaussians) = sgi::anchors_and_gaussians(&mut b, cfg, f_fused, m_sim)?;
     let labels = phe::head(
         &mut b,
@@ -380,8 +381,11 @@ impl Engine {
         options: EngineOptions,
     ) -> Result<Self, EngineError> {
         let graphs = model_graphs(config, weights, options)?;
-        let image = backend.executor(graphs.image)?;
-        let scene = backend.executor(graphs.scene)?;
+        // The encoder's run is read back before the scene graph's starts (and the
+        // reverse), so the two share their activation buffers on a GPU.
+        let mut executors = backend.executors_sharing(vec![graphs.image, graphs.scene])?;
+        let scene = executors.pop().expect("two executors");
+        let image = executors.pop().expect("two executors");
         Ok(Self {
             config: config.clone(),
             options,
@@ -601,9 +605,15 @@ impl Engine {
     }
 
     /// Device memory of both graphs: (planned activation bytes, naive activation
-    /// bytes, weight bytes); None on the cpu backend.
+    /// bytes, weight bytes); None on the cpu backend. The two graphs share their
+    /// activation buffers, so the planned bytes are those buffers', not the sum of
+    /// both plans.
     pub fn memory(&self) -> Option<(u64, u64, u64)> {
         let (a, b) = (self.image.memory()?, self.scene.memory()?);
-        Some((a.0 + b.0, a.1 + b.1, a.2 + b.2))
+        let planned = match (&self.image, &self.scene) {
+            (Executor::Gpu(i), Executor::Gpu(s)) if i.shares_buffers_with(s) => i.arena_bytes(),
+            _ => a.0 + b.0,
+        };
+        Some((planned, a.1 + b.1, a.2 + b.2))
     }
 }

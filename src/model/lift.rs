@@ -28,7 +28,7 @@ pub fn lift(
 
 /// `F_3D = lift.fuse(concat(F_lift, F_depth))`, with `F_depth` from the occupancy `O`.
 /// The concat is never built: the fuse conv is split into its F_lift and F_depth
-/// input channels, and the second half is added through the conv's residual input.
+/// input channels, and the first half is added through the second's residual input.
 pub fn fuse(
     b: &mut Builder,
     cfg: &Config,
@@ -46,19 +46,20 @@ pub fn fuse(
         }
         HostTensor::f32(&[c, to - from, 1, 1, 1], v)
     };
-    let residual = match occupancy {
+    let main = Conv::new(split(0, c), Some(bias), 1, 0);
+    let f3d = match occupancy {
         Some(o) => {
             let d = b.conv_bn("depth.conv1", "depth.bn1", o, 1, 1, RELU)?;
             let d = b.conv_bn("depth.conv2", "depth.bn2", d, 1, 1, RELU)?;
             let d = b.stage("F_depth", d);
-            let part = Conv::new(split(c, cin), None, 1, 0);
-            Some(b.conv("lift.fuse.depth", part, &[d])?)
+            // F_3D = (W_lift F_lift + b) + W_depth F_depth: the lifted half first, so
+            // that F_lift is freed before F_3D exists (two feature grids live at once,
+            // not three), then the depth half with the lifted half as its residual.
+            let lifted = b.conv("lift.fuse.lifted", main, &[f_lift])?;
+            let part = Conv::new(split(c, cin), None, 1, 0).with_residual(true);
+            b.conv("lift.fuse", part, &[d, lifted])?
         }
-        None => None,
+        None => b.conv("lift.fuse", main, &[f_lift])?,
     };
-    let main = Conv::new(split(0, c), Some(bias), 1, 0).with_residual(residual.is_some());
-    let mut ins = vec![f_lift];
-    ins.extend(residual);
-    let f3d = b.conv("lift.fuse", main, &ins)?;
     Ok(b.stage("F_3D", f3d))
 }

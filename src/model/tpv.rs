@@ -8,13 +8,10 @@ use crate::ops::pool::MaxAxis;
 use crate::ops::reduce::Softmax;
 use crate::ops::tpv::TpvFuse;
 
-/// Returns `(F_fused, M_sim)`.
-pub fn tpv_branch(
-    b: &mut Builder,
-    cfg: &Config,
-    f3d: ValueId,
-    f_voxel: ValueId,
-) -> Result<(ValueId, ValueId), GraphError> {
+/// The three planes `F_XY, F_YZ, F_ZX` of `F_3D`. The engine builds them before the
+/// voxel branch: they need only `F_3D`, so it can be freed once the voxel branch's first
+/// block has read it, instead of living through the whole voxel branch.
+pub fn tpv_planes(b: &mut Builder, f3d: ValueId) -> Result<[ValueId; 3], GraphError> {
     // (plane, axis pooled away): XY = max over Z, YZ = max over X, ZX = max over Y
     // (stored [C, X, Z]; the plane conv's h axis is the plane's first axis).
     let mut planes = Vec::new();
@@ -43,17 +40,32 @@ pub fn tpv_branch(
         )?;
         planes.push(b.stage(out_name, h));
     }
+    Ok([planes[0], planes[1], planes[2]])
+}
+
+/// The weighted plane sum, the fusion with `F_voxel` and the similarity: returns
+/// `(F_fused, M_sim)`. `F_tpv` is a stage only with `keep_tpv` (the stage dumps).
+pub fn tpv_fuse(
+    b: &mut Builder,
+    cfg: &Config,
+    planes: [ValueId; 3],
+    f_voxel: ValueId,
+    keep_tpv: bool,
+) -> Result<(ValueId, ValueId), GraphError> {
     let logits = b.conv_bias("tpv.weight", f_voxel, 0, LINEAR)?;
     let w = b.add("tpv.softmax", Softmax, &[logits])?;
     let w = b.stage("w", w);
     let op = TpvFuse {
         cosine: cfg.similarity == Similarity::Cosine,
+        keep_tpv,
     };
     let out = b.node(
         "tpv.fuse",
         op,
         &[w, planes[0], planes[1], planes[2], f_voxel],
     )?;
-    b.stage("F_tpv", out[0]);
-    Ok((b.stage("F_fused", out[1]), b.stage("M_sim", out[2])))
+    if keep_tpv {
+        b.stage("F_tpv", out[2]);
+    }
+    Ok((b.stage("F_fused", out[0]), b.stage("M_sim", out[1])))
 }

@@ -43,26 +43,13 @@ pub fn voxel_branch(b: &mut Builder, f3d: ValueId) -> Result<ValueId, GraphError
     let d2 = block(b, "voxel.down2", d1, 2)?;
     let d2 = b.stage("D2", d2);
     let t2 = b.conv_bias("voxel.lateral2", d2, 0, LINEAR)?;
-    let up2 = b.add("voxel.up2", Upsample3d { factor: 2 }, &[t2])?;
-    let t1 = b.conv_bias(
-        "voxel.lateral1",
-        d1,
-        0,
-        Post {
-            relu: false,
-            residual: Some(up2),
-        },
-    )?;
-    let up1 = b.add("voxel.up1", Upsample3d { factor: 2 }, &[t1])?;
-    let t0 = b.conv_bias(
-        "voxel.lateral0",
-        bb,
-        0,
-        Post {
-            relu: false,
-            residual: Some(up1),
-        },
-    )?;
+    // T1 = lateral1(D1) + up(T2), T0 = lateral0(B) + up(T1): the upsample adds the
+    // lateral convolution (`Upsample3d::adding`), so the upsampled tensor is never
+    // stored on its own.
+    let l1 = b.conv_bias("voxel.lateral1", d1, 0, LINEAR)?;
+    let t1 = b.add("voxel.up2", Upsample3d::adding(2), &[t2, l1])?;
+    let l0 = b.conv_bias("voxel.lateral0", bb, 0, LINEAR)?;
+    let t0 = b.add("voxel.up1", Upsample3d::adding(2), &[t1, l0])?;
     let fv = b.conv_bn("voxel.out.conv", "voxel.out.bn", t0, 1, 1, RELU)?;
     Ok(b.stage("F_voxel", fv))
 }

@@ -72,6 +72,15 @@ pub trait OpKernel: Debug + Send + Sync + 'static {
         outs[0].iter().product::<usize>() as u64
     }
 
+    /// `Some((o, i))` if the GPU launches can write output `o` over input `i` (same
+    /// shape and dtype), each element read before it is overwritten and by the thread
+    /// that overwrites it. The planner then stores them in one buffer when nothing
+    /// reads input `i` after this node (and marks the output's
+    /// [`TensorDesc::over_input`]), which saves the output's memory.
+    fn in_place(&self, _ins: &[InputMeta]) -> Option<(usize, usize)> {
+        None
+    }
+
     /// Whether the launches handle tensors stored as several row parts (tensors larger
     /// than the device's largest storage binding). Ops that do check the parts they
     /// cannot take themselves; for the others the dispatcher refuses any split tensor.

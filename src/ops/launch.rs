@@ -34,6 +34,11 @@ pub struct TensorDesc {
     pub shape: Vec<usize>,
     pub dtype: DType,
     pub parts: Vec<Range<usize>>,
+    /// An output stored over input `i` of its node (in place, in the same buffers),
+    /// which the GPU planner chose where the op offers it
+    /// ([`super::OpKernel::in_place`]); the op's launches then read that input from
+    /// the output's bindings.
+    pub over_input: Option<usize>,
 }
 
 impl TensorDesc {

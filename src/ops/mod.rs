@@ -141,6 +141,12 @@ impl Op {
         self.0.launches(ins, outs, caps)
     }
 
+    /// The output and input the op's GPU launches can share a buffer
+    /// ([`OpKernel::in_place`]).
+    pub fn in_place(&self, ins: &[InputMeta]) -> Option<(usize, usize)> {
+        self.0.in_place(ins)
+    }
+
     /// Floating-point operations of one run, for GFLOP/s figures (multiply-add = 2).
     pub fn flops(&self, ins: &[&[usize]], outs: &[&[usize]]) -> u64 {
         self.0.flops(ins, outs)

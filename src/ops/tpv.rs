@@ -8,15 +8,18 @@ use bytemuck::{Pod, Zeroable};
 
 use super::contract::{InputDtype, InputMeta, Launches, OpKernel, OutputMeta};
 use super::fast::Columns;
-use super::launch::{DeviceCaps, Launch, TensorDesc};
+use super::launch::{unused, Bind, DeviceCaps, Launch, TensorDesc};
 use super::{op_err, OpError};
 use crate::tensor::{DType, HostTensor};
 
 /// Inputs: `w [3, X, Y, Z]`, `F_XY [C, X, Y]`, `F_YZ [C, Y, Z]`, `F_ZX [C, X, Z]`,
-/// `F_voxel [C, X, Y, Z]`. Outputs: `F_tpv`, `F_fused` (both `[C, X, Y, Z]`), `M_sim [X, Y, Z]`.
+/// `F_voxel [C, X, Y, Z]`. Outputs: `F_fused [C, X, Y, Z]`, `M_sim [X, Y, Z]` and, with
+/// `keep_tpv`, `F_tpv [C, X, Y, Z]`. Only the stage dumps read `F_tpv`; without it the
+/// device holds one feature grid less at this node.
 #[derive(Clone, Copy, Debug)]
 pub struct TpvFuse {
     pub cosine: bool,
+    pub keep_tpv: bool,
 }
 
 /// The uniform of tpv.wgsl (which reads it as words, see common.wgsl).
@@ -26,14 +29,15 @@ struct Params {
     /// F_voxel's `[C, X, Y, Z]`.
     shape: [u32; 4],
     cosine: u32,
+    keep_tpv: u32,
 }
 
 impl TpvFuse {
-    /// The voxels of x-planes `xs` into `[F_tpv, F_fused, M_sim]` (their columns for
-    /// those voxels): channel by channel, rows along z (each voxel's sums keep the
-    /// channel order of the per-voxel definition).
+    /// The voxels of x-planes `xs` into `[F_fused, M_sim, F_tpv]` (their columns for
+    /// those voxels; F_tpv's only with `keep_tpv`): channel by channel, rows along z
+    /// (each voxel's sums keep the channel order of the per-voxel definition).
     fn voxels(&self, ins: &[&HostTensor], xs: Range<usize>, outs: [Columns<'_>; 3]) {
-        let [mut tpv, mut fused, mut sim] = outs;
+        let [mut fused, mut sim, mut tpv] = outs;
         let fv = &ins[4].shape;
         let (c_n, x_n, y_n, z_n) = (fv[0], fv[1], fv[2], fv[3]);
         let v_n = x_n * y_n * z_n;
@@ -48,7 +52,8 @@ impl TpvFuse {
         let n = xs.len() * y_n * z_n;
         let (mut dot, mut na, mut nb) = (vec![0.0f32; n], vec![0.0f32; n], vec![0.0f32; n]);
         for c in 0..c_n {
-            let (tpv_c, fused_c) = (tpv.row(c), fused.row(c));
+            let mut tpv_c = self.keep_tpv.then(|| tpv.row(c));
+            let fused_c = fused.row(c);
             for x in xs.clone() {
                 let zx_row = &zx[(c * x_n + x) * z_n..][..z_n];
                 for y in 0..y_n {
@@ -66,7 +71,9 @@ impl TpvFuse {
                         let t = w0[z] * p + w1[z] * yz_row[z] + w2[z] * zx_row[z];
                         let a = a_row[z];
                         let k = i + z;
-                        tpv_c[k] = t;
+                        if let Some(tpv_c) = tpv_c.as_deref_mut() {
+                            tpv_c[k] = t;
+                        }
                         fused_c[k] = a + t;
                         dot[k] += a * t;
                         na[k] += a * a;
@@ -89,24 +96,27 @@ impl TpvFuse {
         let fv = &ins[4].shape;
         let (c_n, plane) = (fv[0], fv[2] * fv[3]);
         let v_n = fv[1] * plane;
-        let (mut tpv, mut fused, mut sim) = (
-            vec![0.0f32; c_n * v_n],
+        let (mut fused, mut sim, mut tpv) = (
             vec![0.0f32; c_n * v_n],
             vec![0.0f32; v_n],
+            vec![0.0f32; if self.keep_tpv { c_n * v_n } else { 0 }],
         );
         super::fast::split_columns(
-            [&mut tpv, &mut fused, &mut sim],
+            [&mut fused, &mut sim, &mut tpv],
             v_n,
             plane,
             workers,
             |cols, outs| self.voxels(ins, cols.start / plane..cols.end / plane, outs),
         );
         let shape = [c_n, fv[1], fv[2], fv[3]];
-        vec![
-            HostTensor::f32(&shape, tpv),
+        let mut outs = vec![
             HostTensor::f32(&shape, fused),
             HostTensor::f32(&fv[1..], sim),
-        ]
+        ];
+        if self.keep_tpv {
+            outs.push(HostTensor::f32(&shape, tpv));
+        }
+        outs
     }
 }
 
@@ -137,13 +147,13 @@ impl OpKernel for TpvFuse {
                 ));
             }
         }
-        // F_tpv and F_fused are stored like F_voxel; M_sim is f32.
+        // F_fused and F_tpv are stored like F_voxel; M_sim is f32.
         let stored = ins[4].1;
-        Ok(vec![
-            (fv.to_vec(), stored),
-            (fv.to_vec(), stored),
-            (vec![x, y, z], DType::F32),
-        ])
+        let mut outs = vec![(fv.to_vec(), stored), (vec![x, y, z], DType::F32)];
+        if self.keep_tpv {
+            outs.push((fv.to_vec(), stored));
+        }
+        Ok(outs)
     }
 
     fn cpu(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
@@ -157,10 +167,17 @@ impl OpKernel for TpvFuse {
         let params = Params {
             shape: ins[4].dims(),
             cosine: self.cosine as u32,
+            keep_tpv: self.keep_tpv as u32,
+        };
+        let tpv = if self.keep_tpv {
+            Bind::Output { output: 2, part: 0 }
+        } else {
+            unused()
         };
         Ok(vec![Launch::new("tpv.wgsl", "main", &params)
             .inputs(0..5)
-            .outputs(0..3)
+            .bind(tpv)
+            .outputs(0..2)
             .threads(ins[4].row_len() as u64)])
     }
 }

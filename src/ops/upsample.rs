@@ -6,23 +6,48 @@
 use bytemuck::{Pod, Zeroable};
 
 use super::contract::{InputDtype, InputMeta, Launches, OpKernel, OutputMeta};
-use super::launch::{DeviceCaps, Launch, TensorDesc};
+use super::launch::{unused, Bind, DeviceCaps, Launch, TensorDesc};
 use super::{op_err, OpError};
 use crate::tensor::HostTensor;
 
 /// Trilinear upsampling of `[C, X, Y, Z]` by `factor`; f16 storage keeps the input's
-/// dtype.
+/// dtype. With `residual`, a second input of the output's shape is added:
+/// `y = up(x) + r`.
 #[derive(Clone, Copy, Debug)]
 pub struct Upsample3d {
     pub factor: usize,
+    pub residual: bool,
 }
 
-/// The uniform of upsample3d.wgsl: the input's `[C, X, Y, Z]`, the factor.
+impl Upsample3d {
+    pub fn new(factor: usize) -> Self {
+        Self {
+            factor,
+            residual: false,
+        }
+    }
+
+    /// `y = up(x) + r`. The voxel branch's top-down path adds its lateral convolution
+    /// `r` here rather than reading the upsampled tensor as the convolution's residual:
+    /// the sum is the same (`(acc + b) + up` in either order), but the full-resolution
+    /// upsampled tensor is never stored, which saves one feature grid of device memory
+    /// at the voxel branch's peak.
+    pub fn adding(factor: usize) -> Self {
+        Self {
+            factor,
+            residual: true,
+        }
+    }
+}
+
+/// The uniform of upsample3d.wgsl: the input's `[C, X, Y, Z]`, the factor, whether a
+/// residual is added.
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]
 struct Params {
     shape: [u32; 4],
     factor: u32,
+    residual: u32,
 }
 
 fn out_shape(x: &[usize], factor: usize) -> Result<Vec<usize>, OpError> {
@@ -115,29 +140,52 @@ fn trilinear_into(x: &HostTensor, u: usize, channels: std::ops::Range<usize>, ou
     }
 }
 
+/// `y += r` elementwise (the residual after the blend, as the kernel adds it).
+fn add_residual(y: &mut [f32], r: &[f32]) {
+    for (v, &r) in y.iter_mut().zip(r) {
+        *v += r;
+    }
+}
+
 impl OpKernel for Upsample3d {
     fn name(&self) -> &'static str {
         "upsample3d"
+    }
+    fn arity(&self) -> usize {
+        1 + self.residual as usize
     }
     fn input_dtype(&self, _i: usize) -> InputDtype {
         InputDtype::F32OrF16
     }
     fn infer(&self, ins: &[InputMeta]) -> Result<Vec<OutputMeta>, OpError> {
-        Ok(vec![(out_shape(ins[0].0, self.factor)?, ins[0].1)])
+        let s = out_shape(ins[0].0, self.factor)?;
+        if self.residual && ins[1].0 != s.as_slice() {
+            return op_err(format!(
+                "the residual of an upsample to {s:?} has shape {:?}",
+                ins[1].0
+            ));
+        }
+        Ok(vec![(s, ins[0].1)])
     }
     fn cpu(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
         let s = out_shape(&ins[0].shape, self.factor).expect("checked");
-        vec![HostTensor::f32(
-            &s,
-            trilinear_cpu(ins[0], self.factor, 0..s[0]),
-        )]
+        let mut y = trilinear_cpu(ins[0], self.factor, 0..s[0]);
+        if self.residual {
+            add_residual(&mut y, ins[1].as_f32());
+        }
+        vec![HostTensor::f32(&s, y)]
     }
     /// Channels over the threads.
     fn cpu_fast(&self, ins: &[&HostTensor]) -> Vec<HostTensor> {
         let s = out_shape(&ins[0].shape, self.factor).expect("checked");
+        let plane = s[1] * s[2] * s[3];
         let mut y = vec![0.0f32; s.iter().product()];
-        super::fast::par_rows(&mut y, s[1] * s[2] * s[3], |r, out| {
-            trilinear_into(ins[0], self.factor, r, out)
+        super::fast::par_rows(&mut y, plane, |r, out| {
+            let start = r.start * plane;
+            trilinear_into(ins[0], self.factor, r, out);
+            if self.residual {
+                add_residual(out, &ins[1].as_f32()[start..start + out.len()]);
+            }
         });
         vec![HostTensor::f32(&s, y)]
     }
@@ -145,10 +193,17 @@ impl OpKernel for Upsample3d {
         let params = Params {
             shape: ins[0].dims(),
             factor: self.factor as u32,
+            residual: self.residual as u32,
+        };
+        let residual = if self.residual {
+            Bind::Input { input: 1, part: 0 }
+        } else {
+            unused()
         };
         Ok(vec![Launch::new("upsample3d.wgsl", "main", &params)
             .inputs(0..1)
             .outputs(0..1)
+            .bind(residual)
             .threads(outs[0].numel() as u64)])
     }
 }

@@ -59,8 +59,8 @@ pub struct Conv {
     /// `SPHERE_NO_WINOGRAD` is set when the op is made).
     pub winograd: bool,
     /// The GPU Winograd path's bound on one block's transformed values; `None`: the
-    /// default ([`winograd_gpu::BLOCK_BYTES`]). `SPHERE_WINOGRAD_BLOCK_MIB` sets it when
-    /// the op is made.
+    /// default ([`winograd_gpu::BLOCK_BYTES`], or [`winograd_gpu::BLOCK_BYTES_F16`] for
+    /// an f16 output). `SPHERE_WINOGRAD_BLOCK_MIB` sets it when the op is made.
     pub winograd_block_bytes: Option<usize>,
     /// The fewest input and output channels for which the GPU runs Winograd
     /// ([`winograd_gpu::MIN_CHANNELS`]; the cpu backend runs it at any count).
@@ -356,6 +356,9 @@ impl OpKernel for Conv {
         if let Some(plan) = self.gpu_winograd(&x.shape) {
             return self.winograd_launches(&g, &plan, ins, outs, caps.subgroups);
         }
+        if y.over_input.is_some() {
+            return op_err("only the Winograd path writes a conv's output over its residual");
+        }
         match schedule::kernel(&g, caps, x.is_single() && y.is_single()) {
             Kernel::Tiled {
                 entry,
@@ -366,6 +369,13 @@ impl OpKernel for Conv {
             Kernel::Pointwise => Ok(vec![self.pointwise_launch(&g)]),
             Kernel::Direct => self.direct_launches(&g, x, y),
         }
+    }
+
+    /// The GPU Winograd path's output transform reads each residual element right
+    /// before it writes the output there, from the same thread: it can write the
+    /// output over the residual.
+    fn in_place(&self, ins: &[InputMeta]) -> Option<(usize, usize)> {
+        (self.residual && self.gpu_winograd(ins[0].0).is_some()).then_some((0, 1))
     }
 
     fn flops(&self, _ins: &[&[usize]], outs: &[&[usize]]) -> u64 {

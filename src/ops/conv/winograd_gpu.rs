@@ -27,6 +27,7 @@ use super::{Conv, Geom};
 use crate::ops::launch::{unused, Bind, Launch, TensorDesc, WORKGROUP_SIZE};
 use crate::ops::winograd::{self, Axis, F1, F2, F4};
 use crate::ops::{op_err, Launches};
+use crate::tensor::DType;
 
 /// The default bound of one block's V or M (f32 bytes). llvmpipe pays about 0.5 ms a
 /// dispatch, so small blocks cost time: one 128-channel full-resolution conv alone took
@@ -34,6 +35,12 @@ use crate::ops::{op_err, Launches};
 /// `full` network, though, 16 MiB blocks measured no slower (voxel branch 18.4-20.7 s
 /// against 21.3-22.7 s with 64 MiB, two alternating pairs) and plan 49 MiB less.
 pub const BLOCK_BYTES: usize = 16 << 20;
+
+/// The default bound for an f16-storage conv, the memory-lean mode: V and M stay f32,
+/// and with 12 MiB blocks `full` plans 250 MiB in f16 (with 16 MiB: 258 MiB, over the
+/// 256 MiB the f16 mode is meant to fit). Its GEMM takes twice the weights a launch (f16),
+/// so it still records fewer dispatches than an f32 conv with 16 MiB blocks.
+pub const BLOCK_BYTES_F16: usize = 12 << 20;
 
 /// Environment variable overriding [`BLOCK_BYTES`] for the ops made after it is set, in
 /// MiB (a speed / memory trade-off, and for A/B runs).
@@ -233,7 +240,12 @@ impl Conv {
 
     /// This op's bound on a block of transformed values.
     fn block_bytes(&self) -> usize {
-        self.winograd_block_bytes.unwrap_or(BLOCK_BYTES)
+        let default = if self.half_weights() {
+            BLOCK_BYTES_F16
+        } else {
+            BLOCK_BYTES
+        };
+        self.winograd_block_bytes.unwrap_or(default)
     }
 
     /// The transformed weights `U[ξ][oc][ic]` (cached, shared with the cpu backend).
@@ -243,19 +255,27 @@ impl Conv {
             .get_or_init(|| winograd::transform_weights(w, g.oc, g.ic, g.k, &plan.axes))
     }
 
-    /// winograd_gemm.wgsl's launches (one block's), their weights packed once.
+    /// Whether the transformed weights are stored as f16 on the device: those of an
+    /// f16-storage conv (half the bytes; the products still sum in f32).
+    fn half_weights(&self) -> bool {
+        self.out == DType::F16
+    }
+
+    /// winograd_gemm.wgsl's launches (one block's), their weights packed once: a
+    /// launch's uniform array holds TILE_WEIGHTS f32 weights, or twice as many f16.
     fn gemm_steps(&self, g: &Geom, plan: &Plan) -> Vec<GemmStep> {
         let u = self.transformed(g, plan);
         let n_ob = g.oc.div_ceil(TILE_OC);
         let pairs = plan.n_xi * n_ob;
-        let chunk = g.ic.min(TILE_WEIGHTS / TILE_OC);
-        let per_launch = TILE_WEIGHTS / (chunk * TILE_OC);
+        let capacity = TILE_WEIGHTS * if self.half_weights() { 2 } else { 1 };
+        let chunk = g.ic.min(capacity / TILE_OC);
+        let per_launch = capacity / (chunk * TILE_OC);
         let mut steps = Vec::new();
         for ic0 in (0..g.ic).step_by(chunk) {
             let ics = chunk.min(g.ic - ic0);
             for pair0 in (0..pairs).step_by(per_launch) {
                 let blocks = per_launch.min(pairs - pair0);
-                let mut packed = vec![0.0f32; TILE_WEIGHTS];
+                let mut packed = vec![0.0f32; capacity];
                 for j in 0..blocks {
                     let (xi, ob) = ((pair0 + j) / n_ob, (pair0 + j) % n_ob);
                     for li in 0..ics {
@@ -273,7 +293,7 @@ impl Conv {
                     blocks,
                     ic0,
                     ics,
-                    weights: Bind::Const(Arc::new(bytemuck::cast_slice(&packed).to_vec())),
+                    weights: self.weight_bind(&packed),
                 });
             }
         }
@@ -286,7 +306,8 @@ impl Conv {
     fn gemm4_groups(&self, g: &Geom, plan: &Plan) -> Vec<(usize, usize, Bind)> {
         let u = self.transformed(g, plan);
         let oc4 = g.oc.div_ceil(4) * 4;
-        let per_xi = (self.block_bytes() / (g.ic * oc4 * 4)).max(1);
+        let size = if self.half_weights() { 2 } else { 4 };
+        let per_xi = (self.block_bytes() / (g.ic * oc4 * size)).max(1);
         let mut groups = Vec::new();
         for xi0 in (0..plan.n_xi).step_by(per_xi) {
             let n = per_xi.min(plan.n_xi - xi0);
@@ -299,13 +320,23 @@ impl Conv {
                     }
                 }
             }
-            groups.push((
-                xi0,
-                n,
-                Bind::Const(Arc::new(bytemuck::cast_slice(&packed).to_vec())),
-            ));
+            groups.push((xi0, n, self.weight_bind(&packed)));
         }
         groups
+    }
+
+    /// Packed transformed weights as the kernels read them: f32, or f16 with
+    /// [`Conv::half_weights`].
+    fn weight_bind(&self, packed: &[f32]) -> Bind {
+        if self.half_weights() {
+            let h: Vec<u16> = packed
+                .iter()
+                .map(|&v| half::f16::from_f32(v).to_bits())
+                .collect();
+            Bind::Const(Arc::new(bytemuck::cast_slice(&h).to_vec()))
+        } else {
+            Bind::Const(Arc::new(bytemuck::cast_slice(packed).to_vec()))
+        }
     }
 
     /// The launches of `plan` on input `ins[0]` (and the residual `ins[1]`) giving
@@ -334,6 +365,8 @@ impl Conv {
                 winograd::DISABLE_ENV
             ));
         }
+        let in_place = y.over_input == Some(1);
+        let half = self.half_weights();
         let (v, m) = (
             Bind::Output { output: 1, part: 0 },
             Bind::Output { output: 2, part: 0 },
@@ -395,6 +428,7 @@ impl Conv {
                                 .bind(v.clone())
                                 .bind(st.weights.clone())
                                 .bind(m.clone())
+                                .constant("HALF_W", half as u8 as f64)
                                 .threads((st.blocks * per_block) as u64),
                         );
                     }
@@ -417,6 +451,7 @@ impl Conv {
                                 .bind(v.clone())
                                 .bind(weights.clone())
                                 .bind(m.clone())
+                                .constant("HALF_U", half as u8 as f64)
                                 .threads((n * oc4 * nb4 / 4) as u64),
                         );
                     }
@@ -433,10 +468,11 @@ impl Conv {
                     nt: u32s(plan.nt),
                     stride: stride as u32,
                     relu: self.relu as u32,
-                    residual: self.residual as u32,
+                    // 2: the output is stored over the residual, which is read from it.
+                    residual: if in_place { 2 } else { self.residual as u32 },
                     _pad: [0; 2],
                 };
-                let res = if self.residual {
+                let res = if self.residual && !in_place {
                     Bind::Input { input: 1, part: po }
                 } else {
                     unused()
