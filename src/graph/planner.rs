@@ -5,7 +5,10 @@
 //! inputs from the start). Intervals are placed greedily by size, largest first
 //! ("greedy by size" of shared-object planners): each goes into the best-fitting
 //! existing slot whose occupants do not overlap it, or a new slot. A node's output
-//! never shares a slot with its inputs, because their intervals meet at that node.
+//! never shares a slot with its inputs, because their intervals meet at that node,
+//! except an in-place output, which takes its input's slot (that input's interval then
+//! runs to the output's last use). [`share`] lets several plans whose graphs run one
+//! after another use one set of buffers.
 
 use super::{Graph, ValueId, ValueKind};
 
