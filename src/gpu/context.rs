@@ -62,7 +62,8 @@ pub struct GpuContext {
     pub info: wgpu::AdapterInfo,
     pub features: wgpu::Features,
     pub limits: wgpu::Limits,
-    /// Largest activation memory a graph may plan, if capped.
+    /// Largest activation memory a graph may plan (with executors sharing their
+    /// buffers, the group together: the engine's two graphs), if capped.
     pub memory_budget: Option<u64>,
     /// Set (with the reason) when the device is lost.
     pub lost: Arc<Mutex<Option<String>>>,

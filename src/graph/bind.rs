@@ -60,7 +60,7 @@ impl SlotArena {
             .enumerate()
             .map(|(i, &size)| {
                 device.create_buffer(&wgpu::BufferDescriptor {
-                    label: Some(&format!("slot{i}")),
+                    label: Some(&format!("activations{i}")),
                     size,
                     usage,
                     mapped_at_creation: false,

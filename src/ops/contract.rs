@@ -1,6 +1,6 @@
 //! The op contract: what every operator states about itself, once, in one trait.
 //!
-//! An op is a small type (`TopK { k }`, `Upsample3d { factor }`, `Conv { .. }`) that
+//! An op is a small type (`TopK { k }`, `Upsample3d { factor, residual }`, `Conv { .. }`) that
 //! implements [`OpKernel`]; [`super::Op`] holds one behind an `Arc` and is the single
 //! place that dispatches to it. The checks every op shares — the number of inputs, the
 //! f32 / f16 dtype of its float inputs, and refusing tensors split into row parts when

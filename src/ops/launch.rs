@@ -14,8 +14,9 @@ use crate::tensor::DType;
 /// Threads per workgroup of every kernel (`WG` in shaders/common.wgsl).
 pub const WORKGROUP_SIZE: u32 = 64;
 
-/// Floats of the kernels' uniform constant arrays (`array<vec4<f32>, 4096>` in
-/// conv_tiled.wgsl and head.wgsl): 64 KiB, WebGPU's default uniform binding limit. A
+/// Floats of the kernels' uniform constant arrays (`array<vec4<u32>, 4096>` in
+/// conv_acc.wgsl, f32 bits or two f16 a word; `array<vec4<f32>, 4096>` in head.wgsl):
+/// 64 KiB, WebGPU's default uniform binding limit. A
 /// uniform binding must hold the whole declared array, so the data is zero-padded to it.
 pub const UNIFORM_ARRAY_FLOATS: usize = 16384;
 

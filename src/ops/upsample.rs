@@ -29,9 +29,10 @@ impl Upsample3d {
 
     /// `y = up(x) + r`. The voxel branch's top-down path adds its lateral convolution
     /// `r` here rather than reading the upsampled tensor as the convolution's residual:
-    /// the sum is the same (`(acc + b) + up` in either order), but the full-resolution
-    /// upsampled tensor is never stored, which saves one feature grid of device memory
-    /// at the voxel branch's peak.
+    /// on the GPU the sum is the same (`(acc + b) + up`, in the other order; the cpu
+    /// backend's convolutions added `acc + (b + up)`, so its f32 results round
+    /// differently now), but the full-resolution upsampled tensor is never stored, which
+    /// saves one feature grid of device memory at the voxel branch's peak.
     pub fn adding(factor: usize) -> Self {
         Self {
             factor,

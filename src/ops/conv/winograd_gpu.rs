@@ -6,13 +6,14 @@
 //! - the products `M[ξ, oc, t] = Σ_ic U[ξ, oc, ic] V[ξ, ic, t]`: with subgroups
 //!   shaders/winograd_gemm.wgsl, conv_tiled.wgsl's 1x1 kernel with the transformed
 //!   weights of (ξ, 16 output channels) pairs as its uniform array (one launch per ξ at
-//!   128 channels); without, shaders/winograd_gemm4.wgsl, groups of ξ a launch (all
-//!   144 at 128 channels);
+//!   128 channels, two with an f16-storage conv's f16 weights); without,
+//!   shaders/winograd_gemm4.wgsl, groups of ξ a launch (all 144 at 128 channels);
 //! - shaders/winograd_output.wgsl: the output transform and the conv's epilogue, one
 //!   launch per output part.
 //!
 //! V and M are the op's two f32 scratch outputs (live during the node only), one block
-//! of tiles each: [`BLOCK_BYTES`] (or the op's override) bounds the larger, so the
+//! of tiles each: [`BLOCK_BYTES`] ([`BLOCK_BYTES_F16`] for an f16-storage conv, or the
+//! op's override) bounds the larger, so the
 //! transforms stay in f32 and the planned memory grows by about twice that (a block has
 //! at least 4 tiles). The three kernels pass V and M through memory: a kernel that kept
 //! them in workgroup memory would have to hold all 144 ξ of its tiles for the output
@@ -38,12 +39,13 @@ pub const BLOCK_BYTES: usize = 16 << 20;
 
 /// The default bound for an f16-storage conv, the memory-lean mode: V and M stay f32,
 /// and with 12 MiB blocks `full` plans 250 MiB in f16 (with 16 MiB: 258 MiB, over the
-/// 256 MiB the f16 mode is meant to fit). Its GEMM takes twice the weights a launch (f16),
-/// so it still records fewer dispatches than an f32 conv with 16 MiB blocks.
+/// 256 MiB the f16 mode is meant to fit). Its subgroup GEMM takes twice the weights a
+/// launch (f16), so it still records fewer dispatches than an f32 conv with 16 MiB
+/// blocks; the portable one records a third more (one weight group a block either way).
 pub const BLOCK_BYTES_F16: usize = 12 << 20;
 
-/// Environment variable overriding [`BLOCK_BYTES`] for the ops made after it is set, in
-/// MiB (a speed / memory trade-off, and for A/B runs).
+/// Environment variable overriding [`BLOCK_BYTES`] and [`BLOCK_BYTES_F16`] for the ops
+/// made after it is set, in MiB (a speed / memory trade-off, and for A/B runs).
 pub const BLOCK_ENV: &str = "SPHERE_WINOGRAD_BLOCK_MIB";
 
 /// The block bound `SPHERE_WINOGRAD_BLOCK_MIB` asks for, if any, read once. A value
