@@ -87,9 +87,8 @@ fn executors_sharing_buffers_give_the_bytes_of_separate_ones() {
     let want_b = outputs_bytes(&alone_b.run(&refs_b).unwrap());
 
     let mut pair = GpuExecutor::new_sharing(ctx(), vec![first, second]).unwrap();
-    let b = pair.pop().unwrap();
-    let a = pair.pop().unwrap();
-    let (mut a, mut b) = (a, b);
+    let mut b = pair.pop().unwrap();
+    let mut a = pair.pop().unwrap();
     assert!(a.shares_buffers_with(&b) && !a.shares_buffers_with(&alone_a));
     for e in [&mut a, &mut b] {
         // Garbage left by the other graph must not matter: poison before each run.
