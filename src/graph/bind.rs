@@ -46,8 +46,6 @@ fn upload(device: &wgpu::Device, label: &str, bytes: &[u8]) -> wgpu::Buffer {
 /// several executors whose runs never overlap ([`super::planner::share`]).
 pub struct SlotArena {
     pub buffers: Vec<wgpu::Buffer>,
-    /// Their bytes in all.
-    pub bytes: u64,
 }
 
 impl SlotArena {
@@ -67,10 +65,12 @@ impl SlotArena {
                 })
             })
             .collect();
-        Self {
-            buffers,
-            bytes: slot_bytes.iter().sum(),
-        }
+        Self { buffers }
+    }
+
+    /// The buffers' bytes in all.
+    pub fn bytes(&self) -> u64 {
+        self.buffers.iter().map(|b| b.size()).sum()
     }
 }
 

@@ -224,7 +224,7 @@ impl GpuExecutor {
     /// Bytes of the activation buffers this executor binds (with
     /// [`GpuExecutor::new_sharing`], the group's, at least this plan's).
     pub fn arena_bytes(&self) -> u64 {
-        self.arena.bytes
+        self.arena.bytes()
     }
 
     /// Whether `other` runs in the same activation buffers ([`GpuExecutor::new_sharing`]).

@@ -50,6 +50,21 @@ impl MemoryPlan {
     }
 }
 
+/// The step (index into `order`) of each value's last read; graph outputs are read at
+/// `order.len()` (the readback), values nobody reads at `i64::MIN`.
+pub fn last_uses(graph: &Graph, order: &[usize]) -> Vec<i64> {
+    let mut last_use = vec![i64::MIN; graph.values.len()];
+    for (s, &n) in order.iter().enumerate() {
+        for v in &graph.nodes[n].inputs {
+            last_use[v.0] = last_use[v.0].max(s as i64);
+        }
+    }
+    for v in &graph.outputs {
+        last_use[v.0] = order.len() as i64;
+    }
+    last_use
+}
+
 /// Plans buffers for the non-constant values of `graph` run in `order`;
 /// `part_bytes(value)` gives the byte size of each part of a value, and `over(value)`
 /// the input an in-place output is stored over: such an output gets no buffer of its
@@ -60,26 +75,19 @@ pub fn plan(
     part_bytes: impl Fn(ValueId) -> Vec<u64>,
     over: impl Fn(ValueId) -> Option<ValueId>,
 ) -> MemoryPlan {
-    let steps = order.len() as i64;
     let mut step_of_node = vec![0i64; graph.nodes.len()];
     for (s, &n) in order.iter().enumerate() {
         step_of_node[n] = s as i64;
     }
-    let mut last_use = vec![i64::MIN; graph.values.len()];
-    for (s, &n) in order.iter().enumerate() {
-        for v in &graph.nodes[n].inputs {
-            last_use[v.0] = last_use[v.0].max(s as i64);
-        }
-    }
-    for v in &graph.outputs {
-        last_use[v.0] = steps;
-    }
+    let last_use = last_uses(graph, order);
     let mut requests: Vec<Request> = Vec::new();
-    // The first request of each value's parts, and the in-place outputs with the value
-    // whose buffers they use (inputs come before their node's outputs, so that value's
-    // requests exist when its output is met; chains resolve to the first).
+    // The first request of each value's parts; the value whose buffers each value uses
+    // (itself, or for an in-place output its input's root: inputs come before their
+    // node's outputs, so the root's requests exist when its output is met); the
+    // in-place outputs.
     let mut first_request = vec![usize::MAX; graph.values.len()];
-    let mut stored_over: Vec<(usize, usize)> = Vec::new();
+    let mut root_of: Vec<usize> = (0..graph.values.len()).collect();
+    let mut stored_over: Vec<usize> = Vec::new();
     for (i, value) in graph.values.iter().enumerate() {
         let first = match value.kind {
             ValueKind::Const(_) => continue,
@@ -88,17 +96,15 @@ pub fn plan(
         };
         let last = last_use[i].max(first);
         if let Some(input) = over(ValueId(i)) {
-            let root = stored_over
-                .iter()
-                .find(|&&(v, _)| v == input.0)
-                .map_or(input.0, |&(_, r)| r);
+            let root = root_of[input.0];
+            root_of[i] = root;
             let r0 = first_request[root];
             for (part, bytes) in part_bytes(ValueId(i)).into_iter().enumerate() {
                 let r = &mut requests[r0 + part];
                 assert!(r.value.0 == root && r.part == part && r.bytes >= bytes);
                 r.last = r.last.max(last);
             }
-            stored_over.push((i, root));
+            stored_over.push(i);
             continue;
         }
         first_request[i] = requests.len();
@@ -152,7 +158,8 @@ pub fn plan(
         slot_of[r] = s;
     }
     // The in-place outputs take their root's slots.
-    for &(i, root) in &stored_over {
+    for &i in &stored_over {
+        let root = root_of[i];
         let value = &graph.values[i];
         let ValueKind::Computed { node } = value.kind else {
             unreachable!("an in-place output is computed");

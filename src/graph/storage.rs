@@ -34,15 +34,11 @@ pub fn describe(graph: &Graph, max_binding: u64) -> Result<Vec<TensorDesc>, Grap
 
 /// Marks the outputs stored over an input of their node ([`TensorDesc::over_input`]):
 /// where the op offers it ([`crate::ops::Op::in_place`]), the input is a computed
-/// value or a graph input that no later node reads and that is not a graph output, it
-/// is bound only once in that node, and both are stored alike.
+/// value or a graph input that no later node reads and that is not a graph output (its
+/// last use is this node), it is bound only once in that node, and both are stored
+/// alike.
 pub fn mark_in_place(graph: &Graph, order: &[usize], descs: &mut [TensorDesc]) {
-    let mut last_use = vec![None; graph.values.len()];
-    for (s, &n) in order.iter().enumerate() {
-        for v in &graph.nodes[n].inputs {
-            last_use[v.0] = Some(s);
-        }
-    }
+    let last_use = planner::last_uses(graph, order);
     for (s, &n) in order.iter().enumerate() {
         let node = &graph.nodes[n];
         let metas: Vec<_> = node
@@ -55,8 +51,7 @@ pub fn mark_in_place(graph: &Graph, order: &[usize], descs: &mut [TensorDesc]) {
         };
         let (vin, vout) = (node.inputs[i], node.outputs[o]);
         let ok = !matches!(graph.value(vin).kind, ValueKind::Const(_))
-            && last_use[vin.0] == Some(s)
-            && !graph.outputs.contains(&vin)
+            && last_use[vin.0] == s as i64
             && node.inputs.iter().filter(|&&v| v == vin).count() == 1
             && descs[vin.0].shape == descs[vout.0].shape
             && descs[vin.0].dtype == descs[vout.0].dtype
