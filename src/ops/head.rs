@@ -16,9 +16,7 @@ use bytemuck::{Pod, Zeroable};
 
 use super::contract::{InputDtype, InputMeta, Launches, OpKernel, OutputMeta};
 use super::gaussian::GAUSSIAN_LEN;
-use super::launch::{
-    const_f32, unused, Bind, DeviceCaps, Launch, TensorDesc, UNIFORM_ARRAY_FLOATS,
-};
+use super::launch::{const_f32, Bind, DeviceCaps, Launch, TensorDesc, UNIFORM_ARRAY_FLOATS};
 use super::sh::{rotation, sh_basis_into};
 use super::upsample::{blend, source};
 use super::{op_err, OpError};
@@ -358,13 +356,7 @@ impl OpKernel for HeadSplat {
             with_gaussians: self.with_gaussians as u32,
             keep_logits: self.keep_logits as u32,
         };
-        let logits = |o: usize| {
-            if self.keep_logits {
-                Bind::Output { output: o, part: 0 }
-            } else {
-                unused()
-            }
-        };
+        let logits = |o: usize| Bind::output_or_unused(self.keep_logits, o, 0);
         // head.wgsl's uniform array: lin_w [N, C], norm_w [C], norm_b [C], lin_b [N]
         // (N * C + 2C + N <= 8736 floats at the largest C and N).
         let mut hw = Vec::with_capacity(UNIFORM_ARRAY_FLOATS);

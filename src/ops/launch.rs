@@ -97,6 +97,27 @@ pub enum Bind {
     Const(Arc<Vec<u8>>),
 }
 
+impl Bind {
+    /// Part `part` of input `input` where the launch has it, else [`unused`] (a kernel
+    /// declares the buffer either way: an optional residual, say).
+    pub fn input_or_unused(present: bool, input: usize, part: usize) -> Bind {
+        if present {
+            Bind::Input { input, part }
+        } else {
+            unused()
+        }
+    }
+
+    /// Part `part` of output `output` where the launch writes it, else [`unused`].
+    pub fn output_or_unused(present: bool, output: usize, part: usize) -> Bind {
+        if present {
+            Bind::Output { output, part }
+        } else {
+            unused()
+        }
+    }
+}
+
 /// One kernel launch.
 #[derive(Clone, Debug)]
 pub struct Launch {

@@ -8,7 +8,7 @@ use bytemuck::{Pod, Zeroable};
 
 use super::contract::{InputDtype, InputMeta, Launches, OpKernel, OutputMeta};
 use super::fast::Columns;
-use super::launch::{unused, Bind, DeviceCaps, Launch, TensorDesc};
+use super::launch::{Bind, DeviceCaps, Launch, TensorDesc};
 use super::{op_err, OpError};
 use crate::tensor::{DType, HostTensor};
 
@@ -169,11 +169,7 @@ impl OpKernel for TpvFuse {
             cosine: self.cosine as u32,
             keep_tpv: self.keep_tpv as u32,
         };
-        let tpv = if self.keep_tpv {
-            Bind::Output { output: 2, part: 0 }
-        } else {
-            unused()
-        };
+        let tpv = Bind::output_or_unused(self.keep_tpv, 2, 0);
         Ok(vec![Launch::new("tpv.wgsl", "main", &params)
             .inputs(0..5)
             .bind(tpv)

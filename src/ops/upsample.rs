@@ -6,7 +6,7 @@
 use bytemuck::{Pod, Zeroable};
 
 use super::contract::{InputDtype, InputMeta, Launches, OpKernel, OutputMeta};
-use super::launch::{unused, Bind, DeviceCaps, Launch, TensorDesc};
+use super::launch::{Bind, DeviceCaps, Launch, TensorDesc};
 use super::{op_err, OpError};
 use crate::tensor::HostTensor;
 
@@ -196,11 +196,7 @@ impl OpKernel for Upsample3d {
             factor: self.factor as u32,
             residual: self.residual as u32,
         };
-        let residual = if self.residual {
-            Bind::Input { input: 1, part: 0 }
-        } else {
-            unused()
-        };
+        let residual = Bind::input_or_unused(self.residual, 1, 0);
         Ok(vec![Launch::new("upsample3d.wgsl", "main", &params)
             .inputs(0..1)
             .outputs(0..1)

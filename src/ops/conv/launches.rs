@@ -197,11 +197,7 @@ impl Conv {
 
     /// The residual input's part `po`, or an unused binding without a residual.
     fn residual_bind(&self, po: usize) -> Bind {
-        if self.residual {
-            Bind::Input { input: 1, part: po }
-        } else {
-            unused()
-        }
+        Bind::input_or_unused(self.residual, 1, po)
     }
 
     /// conv.wgsl: one launch per (output part, input part); later input parts add onto
@@ -267,11 +263,7 @@ impl Conv {
         let per_block = positions.next_multiple_of(WORKGROUP_SIZE as usize);
         // An f16 output keeps one block's partial sums in the f32 scratch (output 1).
         let partial = self.out == DType::F16;
-        let scratch = if partial {
-            Bind::Output { output: 1, part: 0 }
-        } else {
-            unused()
-        };
+        let scratch = Bind::output_or_unused(partial, 1, 0);
         let chunked = x.parts.len() > 1 || super::schedule::overflows(g.ic, g.taps());
         if let Some(d) = scratch_desc.filter(|_| chunked) {
             let outputs: usize = y.shape[1..].iter().product();

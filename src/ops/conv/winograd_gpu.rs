@@ -474,11 +474,7 @@ impl Conv {
                     residual: if in_place { 2 } else { self.residual as u32 },
                     _pad: [0; 2],
                 };
-                let res = if self.residual && !in_place {
-                    Bind::Input { input: 1, part: po }
-                } else {
-                    unused()
-                };
+                let res = Bind::input_or_unused(self.residual && !in_place, 1, po);
                 // With OUT4 the output is bound only as vec4s (WebGPU forbids a writable
                 // binding that aliases another), else only as scalars.
                 let y = Bind::Output {
