@@ -87,6 +87,11 @@ def parse(argv=None):
     ap.add_argument("--anchor-guidance", type=float, default=0.0,
                     help="weight of a loss that ranks M_sim higher at occupied feature voxels "
                          "(0: off, SPEC 4.6's loss only)")
+    ap.add_argument("--align-weight", type=float, default=1.0,
+                    help="weight of L_align (SPEC 4.6: 1; 0 turns it off, an ablation)")
+    ap.add_argument("--align-to-voxel", action="store_true",
+                    help="L_align with V_voxel detached: it pulls V_gauss towards V_voxel and "
+                         "passes no gradient through V_voxel (an ablation)")
     ap.add_argument("--no-gaussians", action="store_true",
                     help="train V_voxel alone (the Gaussian branch's logits and L_align off): "
                          "the ablation baseline the paper compares against")
@@ -403,8 +408,11 @@ def main(argv=None):
                         "scal_geo": L.geo_scal_loss(probs, tgt),
                         "orth": L.orth_loss(model.ssh.expand.weight),
                     }
-                    if not args.no_gaussians:
-                        terms["align"] = L.align_loss(a_vox.float(), a_gs.float())
+                    if not args.no_gaussians and args.align_weight:
+                        a_v = a_vox.float()
+                        if args.align_to_voxel:
+                            a_v = a_v.detach()
+                        terms["align"] = args.align_weight * L.align_loss(a_v, a_gs.float())
                     if args.anchor_guidance:
                         terms["guidance"] = args.anchor_guidance * L.anchor_guidance_loss(
                             m_sim.float(), feature_occupancy(gt, cfg))
