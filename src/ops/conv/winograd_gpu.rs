@@ -30,9 +30,11 @@ use crate::ops::winograd::{self, Axis, F1, F2, F4};
 use crate::ops::{op_err, Launches};
 use crate::tensor::DType;
 
-/// The default bound of one block's V or M (f32 bytes). llvmpipe pays about 0.5 ms a
-/// dispatch, so small blocks cost time: one 128-channel full-resolution conv alone took
-/// 16.0 s with 4 MiB blocks, 5.0-5.2 s with 16 MiB and 3.7 s with 64 MiB. In the whole
+/// The default bound of one block's V or M (f32 bytes). Small blocks cost time: one
+/// 128-channel full-resolution conv alone took 16.0 s with 4 MiB blocks, 5.0-5.2 s with
+/// 16 MiB and 3.7 s with 64 MiB. Not for the dispatches themselves (examples/load_bench:
+/// under 20 µs each on llvmpipe) but because a GEMM workgroup serves one (ξ, 16
+/// channels) pair: a block of 56 tiles (4 MiB) fills 14 of its 64 threads. In the whole
 /// `full` network, though, 16 MiB blocks measured no slower (voxel branch 18.4-20.7 s
 /// against 21.3-22.7 s with 64 MiB, two alternating pairs) and plan 49 MiB less.
 pub const BLOCK_BYTES: usize = 16 << 20;
