@@ -13,11 +13,11 @@ use sphere::input::{DatasetRoot, DepthSource, FrameLoader, JobFrame};
 use sphere::model::{Engine, EngineOptions, Precision, Weights};
 
 /// mIoU and SC IoU of the embedded model on demo frame 0 with its default depth source,
-/// stereo: measured 22.73 and 49.36 (with the simulated scans, `--depth velodyne`, the
-/// source it was trained with: 26.35 and 56.89, tests/cli_stereo.rs); the floors sit
-/// just below.
-const MIOU_FLOOR: f64 = 0.21;
-const SC_IOU_FLOOR: f64 = 0.47;
+/// stereo (the source it was trained with): measured 24.58 and 51.11 (with the
+/// simulated scans, `--depth velodyne`: 25.46 and 55.04, tests/cli_stereo.rs); the
+/// floors sit just below.
+const MIOU_FLOOR: f64 = 0.23;
+const SC_IOU_FLOOR: f64 = 0.49;
 
 #[test]
 fn demo_runs_the_embedded_model_and_scores_above_the_floor() {

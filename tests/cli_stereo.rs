@@ -76,9 +76,10 @@ fn stereo_names_a_missing_right_image() {
 }
 
 /// `complete --depth velodyne` on demo frame 0, the only labelled one, with the
-/// simulated scans the embedded model was trained with: measured SC IoU 56.89 and mIoU
-/// 26.35 (stereo, the default, 49.36 / 22.73 in tests/cli_demo.rs; no depth 44.48 /
-/// 12.46); the floors sit just below. Its scores say they are LiDAR-assisted.
+/// simulated scans (the embedded model was trained on stereo points): measured SC IoU
+/// 55.04 and mIoU 25.46 (stereo, the default, 51.11 / 24.58 in tests/cli_demo.rs; no
+/// depth 45.61 / 19.10); the floors sit just below. Its scores say they are
+/// LiDAR-assisted.
 #[test]
 fn complete_with_the_velodyne_scans_scores_above_the_floor_and_says_so() {
     let tmp = tempfile::tempdir().unwrap();
@@ -122,5 +123,5 @@ fn complete_with_the_velodyne_scans_scores_above_the_floor_and_says_so() {
     );
 }
 
-const SC_IOU_FLOOR: f64 = 0.55;
-const MIOU_FLOOR: f64 = 0.25;
+const SC_IOU_FLOOR: f64 = 0.53;
+const MIOU_FLOOR: f64 = 0.24;

@@ -3,9 +3,9 @@
 //! (tests/fixtures/variants/real_*, tools/reference/make_variant_goldens.py), on the GPU
 //! and on the cpu backend:
 //! - labels >= 99.99 % equal (SPEC §9);
-//! - anchors equal up to near-ties: real frames have them (08/000000's K-th and
-//!   (K+1)-th scores are 1.2e-6 apart, relative), and the anchor set may differ only
-//!   among scores within 1e-6 relative of the K-th (SPEC §9);
+//! - anchors equal up to near-ties: real frames can have them (with an earlier embedded
+//!   model, 08/000000's K-th and (K+1)-th scores were 1.2e-6 apart, relative), and the
+//!   anchor set may differ only among scores within 1e-6 relative of the K-th (SPEC §9);
 //! - the field-of-view mask equal to the reference's, voxel for voxel, and the same on
 //!   both backends: voxels on the image border get one decision.
 

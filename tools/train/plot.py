@@ -60,7 +60,9 @@ def panel(d, box, title, xs, series, log_y=False, ymin=None, ymax=None):
 def main():
     src, dst = sys.argv[1], sys.argv[2]
     rows = list(csv.DictReader(open(src)))
-    xs = [int(r["iter"]) for r in rows]
+    # train.py's log.csv (step, sc_iou, miou), or the older one (iter, sc_iou_s, miou_s).
+    key = lambda *names: next(n for n in names if rows and n in rows[0])
+    xs = [int(r[key("step", "iter")]) for r in rows]
     f = lambda k: [float(r[k]) for r in rows]
     W, H = 1200, 800
     im = Image.new("RGB", (W, H), (255, 255, 255))
@@ -70,10 +72,14 @@ def main():
                     f"{hours:.2f} h (x axis: iteration)", fill=(0, 0, 0))
     panel(d, (70, 40, 580, 360), "total loss", xs, [("loss", f("loss"))])
     panel(d, (670, 40, 1180, 360), "loss terms (log y)", xs,
-          [("CE", f("ce")), ("Lovasz", f("lovasz")), ("SCAL sem", f("scal_sem")),
-           ("SCAL geo", f("scal_geo")), ("align", f("align")), ("orth x 1e6", [v * 1e6 for v in f("orth")])], log_y=True)
+          [(n, v) for n, v in [
+              ("CE", f("ce")), ("Lovasz", f("lovasz")), ("SCAL sem", f("scal_sem")),
+              ("SCAL geo", f("scal_geo")), ("align", f("align")),
+              ("orth x 1e6", [v * 1e6 for v in f("orth")])]
+           if any(v)], log_y=True)  # a term that is off (all zeros) has no log
     panel(d, (70, 440, 580, 760), "train SC IoU / mIoU (sampled voxels)", xs,
-          [("SC IoU", f("sc_iou_s")), ("mIoU", f("miou_s"))], ymin=0.0)
+          [("SC IoU", f(key("sc_iou", "sc_iou_s"))), ("mIoU", f(key("miou", "miou_s")))],
+          ymin=0.0)
     panel(d, (670, 440, 1180, 760), "learning rate", xs, [("lr", f("lr"))], ymin=0.0)
     im.save(dst, optimize=True)
     print(f"wrote {dst}")
