@@ -81,13 +81,11 @@ pub fn plan(
     }
     let last_use = last_uses(graph, order);
     let mut requests: Vec<Request> = Vec::new();
-    // The first request of each value's parts; the value whose buffers each value uses
-    // (itself, or for an in-place output its input's root: inputs come before their
-    // node's outputs, so the root's requests exist when its output is met); the
-    // in-place outputs.
+    // The first request of each value's parts, and the value whose buffers each value
+    // uses: itself, or for an in-place output its input's root (inputs come before their
+    // node's outputs, so the root's requests exist when its output is met).
     let mut first_request = vec![usize::MAX; graph.values.len()];
     let mut root_of: Vec<usize> = (0..graph.values.len()).collect();
-    let mut stored_over: Vec<usize> = Vec::new();
     for (i, value) in graph.values.iter().enumerate() {
         let first = match value.kind {
             ValueKind::Const(_) => continue,
@@ -104,7 +102,6 @@ pub fn plan(
                 assert!(r.value.0 == root && r.part == part && r.bytes >= bytes);
                 r.last = r.last.max(last);
             }
-            stored_over.push(i);
             continue;
         }
         first_request[i] = requests.len();
@@ -157,9 +154,8 @@ pub fn plan(
         slot_users[s].push(r);
         slot_of[r] = s;
     }
-    // The in-place outputs take their root's slots.
-    for &i in &stored_over {
-        let root = root_of[i];
+    // The in-place outputs (the values stored under another's root) take its slots.
+    for (i, &root) in root_of.iter().enumerate().filter(|&(i, &r)| r != i) {
         let value = &graph.values[i];
         let ValueKind::Computed { node } = value.kind else {
             unreachable!("an in-place output is computed");
