@@ -150,9 +150,9 @@ fn run(ctx: &GpuContext) {
         "from_workgroup",
         "loop_only",
     ];
-    // Round 0 builds the pipelines (not reported).
-    for round in 0..4 {
-        for entry in kinds {
+    let kernels: Vec<_> = kinds
+        .iter()
+        .map(|&entry| {
             let p = d.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
                 label: None,
                 layout: None,
@@ -183,14 +183,21 @@ fn run(ctx: &GpuContext) {
                     },
                 ],
             });
-            let reps: u32 = if tiny { 5000 } else { 200 };
-            let groups = if tiny { 1 } else { w / 64 };
+            (entry, p, bg)
+        })
+        .collect();
+    let reps: u32 = if tiny { 5000 } else { 200 };
+    let groups = if tiny { 1 } else { w / 64 };
+    let loads = reps as f64 * groups as f64 * 64.0 * k as f64;
+    // Round 0 warms up (its first dispatches compile the shaders); it is not reported.
+    for round in 0..4 {
+        for (entry, p, bg) in &kernels {
             let t = Instant::now();
             let mut enc = d.create_command_encoder(&Default::default());
             {
                 let mut pass = enc.begin_compute_pass(&Default::default());
-                pass.set_pipeline(&p);
-                pass.set_bind_group(0, &bg, &[]);
+                pass.set_pipeline(p);
+                pass.set_bind_group(0, bg, &[]);
                 for _ in 0..reps {
                     pass.dispatch_workgroups(groups, 1, 1);
                 }
@@ -198,15 +205,14 @@ fn run(ctx: &GpuContext) {
             ctx.queue.submit([enc.finish()]);
             d.poll(wgpu::PollType::wait_indefinitely()).unwrap();
             let s = t.elapsed().as_secs_f64();
-            if round == 0 {
-                continue;
+            if round > 0 {
+                let ms = s * 1e3;
+                let ns = s * 1e9 / loads;
+                println!(
+                    "round {round} {entry:>14}: {ms:7.1} ms for {reps} dispatches, \
+                     {ns:.2} ns a load a thread"
+                );
             }
-            let loads = reps as f64 * groups as f64 * 64.0 * k as f64;
-            println!(
-            "round {round} {entry:>14}: {:7.1} ms for {reps} dispatches, {:.2} ns a load a thread",
-            s * 1e3,
-            s * 1e9 / loads
-        );
         }
     }
 }
