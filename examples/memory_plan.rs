@@ -108,7 +108,10 @@ fn const_bytes(
     descs: &[sphere::ops::launch::TensorDesc],
 ) -> Vec<(u64, String)> {
     let limits = DeviceLimits {
-        caps: DeviceCaps { subgroups: true },
+        caps: DeviceCaps {
+            subgroups: true,
+            subgroup_max: 8,
+        },
         max_workgroups: 65535,
         shader_f16: true,
     };

@@ -2,8 +2,9 @@
 // M[ξ, oc, t] (+)= Σ_ic U[ξ, oc, ic] V[ξ, ic, t] for the tiles of one block, shaped as
 // conv_tiled.wgsl's 1x1 kernel. A launch covers `blocks` consecutive (ξ, block of 16
 // output channels) pairs from `pair0` over input channels `ic0..ic0 + ics`; every
-// workgroup works on one pair, each thread on its 16 channels x 4 tiles (one vec4 of V
-// a step). The weights of the launch's pairs are the uniform array `w`,
+// pair has `per_block` threads, a multiple of the subgroup size (a workgroup may serve
+// several pairs, a subgroup serves one), each thread its 16 channels x 4 tiles (one
+// vec4 of V a step). The weights of the launch's pairs are the uniform array `w`,
 // [pair, ics, 16]; later input-channel chunks add onto M.
 #include "common.wgsl"
 #include "conv_acc.wgsl"
@@ -34,7 +35,7 @@ fn read_params(o: u32) -> Params {
 fn main(th: Thread, @builtin(subgroup_invocation_id) lane: u32) {
     let params = read_params(uniform_words(th.nwg));
     let t = thread_id(th);
-    // Whole workgroups past the last pair leave (uniform over the workgroup).
+    // Whole subgroups past the last pair leave (per_block is a multiple of their size).
     if (t >= params.blocks * params.per_block) { return; }
     let blk = t / params.per_block;
     let s = t % params.per_block;

@@ -154,12 +154,18 @@ fn split_input_with_f16_output() {
     // 48 channels of 210 f16 values, 420 bytes each: 16 KiB bindings hold 39 channels
     // (two parts, the first in two chunks), and the scratch of 16 x 210 f32.
     let small = common::small_binding_ctx(16384);
-    check_f16(
-        &small,
-        "split input, tiled",
-        Op::new(conv.clone()),
-        std::slice::from_ref(&x),
-    );
+    // Only the subgroup kernel sums split inputs into an f16 output; llvmpipe has no
+    // subgroups of 8 at LP_NATIVE_VECTOR_WIDTH=128 (4 lanes).
+    if small.caps().subgroups {
+        check_f16(
+            &small,
+            "split input, tiled",
+            Op::new(conv.clone()),
+            std::slice::from_ref(&x),
+        );
+    } else {
+        eprintln!("split input, tiled: skipped, the adapter has no subgroups of 8 lanes");
+    }
     let portable = common::small_binding_ctx_with(16384, true);
     let mut g = sphere::Graph::new();
     let xv = g.input("x", &x.shape, DType::F16);

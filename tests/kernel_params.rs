@@ -52,7 +52,10 @@ fn check_graph(
     let mut launches = 0;
     for subgroups in [true, false] {
         let limits = DeviceLimits {
-            caps: DeviceCaps { subgroups },
+            caps: DeviceCaps {
+                subgroups,
+                subgroup_max: if subgroups { 8 } else { 0 },
+            },
             max_workgroups: 65535,
             shader_f16: true,
         };

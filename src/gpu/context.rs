@@ -319,8 +319,14 @@ impl GpuContext {
 
     /// What the kernels may rely on beyond baseline WebGPU.
     pub fn caps(&self) -> crate::ops::launch::DeviceCaps {
+        let subgroups = self.features.contains(wgpu::Features::SUBGROUP);
         crate::ops::launch::DeviceCaps {
-            subgroups: self.features.contains(wgpu::Features::SUBGROUP),
+            subgroups,
+            subgroup_max: if subgroups {
+                self.info.subgroup_max_size
+            } else {
+                0
+            },
         }
     }
 

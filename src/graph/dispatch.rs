@@ -168,7 +168,7 @@ mod tests {
         let order = g.topo_order().unwrap();
         let descs = storage::describe(&g, 1 << 20).unwrap();
         let limits = DeviceLimits {
-            caps: DeviceCaps { subgroups: false },
+            caps: DeviceCaps::default(),
             max_workgroups: 65535,
             shader_f16: true,
         };

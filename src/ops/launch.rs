@@ -25,6 +25,23 @@ pub const UNIFORM_ARRAY_FLOATS: usize = 16384;
 pub struct DeviceCaps {
     /// Subgroup operations on subgroups of at least 8 invocations.
     pub subgroups: bool,
+    /// The most invocations a subgroup may have on the device (the adapter's
+    /// `subgroup_max_size`); 0 where unknown.
+    pub subgroup_max: u32,
+}
+
+impl DeviceCaps {
+    /// The run of threads that a subgroup kernel gives one unit of work (a Winograd
+    /// GEMM's (ξ, 16 channels) pair): the largest subgroup, so that no subgroup spans
+    /// two units, at least 8 (the kernels broadcast from lanes 0..7) and at most a
+    /// workgroup, or a whole workgroup where the subgroup size is unknown. The
+    /// subgroups of a workgroup are its consecutive runs of that many invocations.
+    pub fn subgroup_granule(&self) -> u32 {
+        match self.subgroup_max {
+            0 => WORKGROUP_SIZE,
+            s => s.next_power_of_two().clamp(8, WORKGROUP_SIZE),
+        }
+    }
 }
 
 /// A tensor as the executor stores it: a shape, a dtype and its parts. A tensor whose
@@ -186,4 +203,27 @@ pub fn uniform_bytes(params: &[u8]) -> Vec<u8> {
     let mut bytes = params.to_vec();
     bytes.resize(params.len().div_ceil(16).max(1) * 16, 0);
     bytes
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{DeviceCaps, WORKGROUP_SIZE};
+
+    #[test]
+    fn the_subgroup_granule_is_the_largest_subgroup_within_a_workgroup() {
+        let granule = |subgroup_max| {
+            DeviceCaps {
+                subgroups: true,
+                subgroup_max,
+            }
+            .subgroup_granule()
+        };
+        // lavapipe (8, or 16 at LP_NATIVE_VECTOR_WIDTH=512), NVIDIA, AMD wave64.
+        assert_eq!([8, 16, 32, 64].map(granule), [8, 16, 32, 64]);
+        // Unknown: a whole workgroup, as before subgroup sizes were known; larger than a
+        // workgroup (Qualcomm's 128): one workgroup; odd sizes round up to a power of 2.
+        assert_eq!(granule(0), WORKGROUP_SIZE);
+        assert_eq!(granule(128), WORKGROUP_SIZE);
+        assert_eq!(granule(24), 32);
+    }
 }

@@ -354,7 +354,7 @@ impl OpKernel for Conv {
         let (x, y) = (&ins[0], &outs[0]);
         let g = self.geom(&x.shape)?;
         if let Some(plan) = self.gpu_winograd(&x.shape) {
-            return self.winograd_launches(&g, &plan, ins, outs, caps.subgroups);
+            return self.winograd_launches(&g, &plan, ins, outs, caps);
         }
         if y.over_input.is_some() {
             return op_err("only the Winograd path writes a conv's output over its residual");

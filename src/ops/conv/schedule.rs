@@ -165,8 +165,14 @@ mod tests {
         }
     }
 
-    const SUBGROUPS: DeviceCaps = DeviceCaps { subgroups: true };
-    const PLAIN: DeviceCaps = DeviceCaps { subgroups: false };
+    const SUBGROUPS: DeviceCaps = DeviceCaps {
+        subgroups: true,
+        subgroup_max: 8,
+    };
+    const PLAIN: DeviceCaps = DeviceCaps {
+        subgroups: false,
+        subgroup_max: 0,
+    };
 
     #[test]
     fn the_kernel_follows_the_caps_and_the_shape() {

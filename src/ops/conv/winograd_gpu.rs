@@ -25,7 +25,7 @@ use bytemuck::{Pod, Zeroable};
 
 use super::schedule::{TILE_OC, TILE_WEIGHTS};
 use super::{Conv, Geom};
-use crate::ops::launch::{unused, Bind, Launch, TensorDesc, WORKGROUP_SIZE};
+use crate::ops::launch::{unused, Bind, DeviceCaps, Launch, TensorDesc};
 use crate::ops::winograd::{self, Axis, F1, F2, F4};
 use crate::ops::{op_err, Launches};
 use crate::tensor::DType;
@@ -33,9 +33,10 @@ use crate::tensor::DType;
 /// The default bound of one block's V or M (f32 bytes). Small blocks cost time: one
 /// 128-channel full-resolution conv alone took 16.0 s with 4 MiB blocks, 5.0-5.2 s with
 /// 16 MiB and 3.7 s with 64 MiB. Not for the dispatches themselves (examples/load_bench:
-/// under 20 µs each on llvmpipe) but because a GEMM workgroup serves one (ξ, 16
-/// channels) pair: a block of 56 tiles (4 MiB) fills 14 of its 64 threads. In the whole
-/// `full` network, though, 16 MiB blocks measured no slower (voxel branch 18.4-20.7 s
+/// under 20 µs each on llvmpipe) but because a GEMM workgroup then served one (ξ, 16
+/// channels) pair: a block of 56 tiles (4 MiB) filled 14 of its 64 threads. A pair now
+/// has whole subgroups, not a whole workgroup ([`DeviceCaps::subgroup_granule`]). In
+/// the whole `full` network, 16 MiB blocks measured no slower (voxel branch 18.4-20.7 s
 /// against 21.3-22.7 s with 64 MiB, two alternating pairs) and plan 49 MiB less.
 pub const BLOCK_BYTES: usize = 16 << 20;
 
@@ -351,7 +352,7 @@ impl Conv {
         plan: &Plan,
         ins: &[TensorDesc],
         outs: &[TensorDesc],
-        subgroups: bool,
+        caps: DeviceCaps,
     ) -> Launches {
         let (x, y) = (&ins[0], &outs[0]);
         if self.residual && ins[1].parts != y.parts {
@@ -377,7 +378,7 @@ impl Conv {
         );
         let consts = plan.alphas();
         let stride = plan.block;
-        let gemm = if subgroups {
+        let gemm = if caps.subgroups {
             Ok(self.gemm_steps(g, plan))
         } else {
             Err(self.gemm4_groups(g, plan))
@@ -411,7 +412,12 @@ impl Conv {
             }
             match &gemm {
                 Ok(steps) => {
-                    let per_block = (nb4 / 4).next_multiple_of(WORKGROUP_SIZE as usize);
+                    // Threads per pair: its vec4 columns, rounded up to whole subgroups
+                    // (every lane of a subgroup takes its weights from the same pair),
+                    // not to whole workgroups: a 16 MiB f32 block of `full` has 56
+                    // columns, a 12 MiB f16 block 42, which left 8 and 22 of 64 threads
+                    // idle when a workgroup served one pair.
+                    let per_block = (nb4 / 4).next_multiple_of(caps.subgroup_granule() as usize);
                     for st in steps {
                         let params = GemmParams {
                             ic: g.ic as u32,
