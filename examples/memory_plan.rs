@@ -108,10 +108,7 @@ fn const_bytes(
     descs: &[sphere::ops::launch::TensorDesc],
 ) -> Vec<(u64, String)> {
     let limits = DeviceLimits {
-        caps: DeviceCaps {
-            subgroups: true,
-            subgroup_max: 8,
-        },
+        caps: DeviceCaps::with_subgroups(8),
         max_workgroups: 65535,
         shader_f16: true,
     };

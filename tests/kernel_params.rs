@@ -52,9 +52,10 @@ fn check_graph(
     let mut launches = 0;
     for subgroups in [true, false] {
         let limits = DeviceLimits {
-            caps: DeviceCaps {
-                subgroups,
-                subgroup_max: if subgroups { 8 } else { 0 },
+            caps: if subgroups {
+                DeviceCaps::with_subgroups(8)
+            } else {
+                DeviceCaps::default()
             },
             max_workgroups: 65535,
             shader_f16: true,

@@ -319,14 +319,11 @@ impl GpuContext {
 
     /// What the kernels may rely on beyond baseline WebGPU.
     pub fn caps(&self) -> crate::ops::launch::DeviceCaps {
-        let subgroups = self.features.contains(wgpu::Features::SUBGROUP);
-        crate::ops::launch::DeviceCaps {
-            subgroups,
-            subgroup_max: if subgroups {
-                self.info.subgroup_max_size
-            } else {
-                0
-            },
+        use crate::ops::launch::DeviceCaps;
+        if self.features.contains(wgpu::Features::SUBGROUP) {
+            DeviceCaps::with_subgroups(self.info.subgroup_max_size)
+        } else {
+            DeviceCaps::default()
         }
     }
 

@@ -31,6 +31,15 @@ pub struct DeviceCaps {
 }
 
 impl DeviceCaps {
+    /// A device with subgroups of at most `subgroup_max` invocations (0: unknown). The
+    /// default is one without subgroups.
+    pub const fn with_subgroups(subgroup_max: u32) -> Self {
+        Self {
+            subgroups: true,
+            subgroup_max,
+        }
+    }
+
     /// The run of threads that a subgroup kernel gives one unit of work (a Winograd
     /// GEMM's (ξ, 16 channels) pair): the largest subgroup, so that no subgroup spans
     /// two units, at least 8 (the kernels broadcast from lanes 0..7) and at most a
@@ -211,13 +220,7 @@ mod tests {
 
     #[test]
     fn the_subgroup_granule_is_the_largest_subgroup_within_a_workgroup() {
-        let granule = |subgroup_max| {
-            DeviceCaps {
-                subgroups: true,
-                subgroup_max,
-            }
-            .subgroup_granule()
-        };
+        let granule = |max| DeviceCaps::with_subgroups(max).subgroup_granule();
         // lavapipe (8, or 16 at LP_NATIVE_VECTOR_WIDTH=512), NVIDIA, AMD wave64.
         assert_eq!([8, 16, 32, 64].map(granule), [8, 16, 32, 64]);
         // Unknown: a whole workgroup, as before subgroup sizes were known; larger than a

@@ -165,10 +165,7 @@ mod tests {
         }
     }
 
-    const SUBGROUPS: DeviceCaps = DeviceCaps {
-        subgroups: true,
-        subgroup_max: 8,
-    };
+    const SUBGROUPS: DeviceCaps = DeviceCaps::with_subgroups(8);
     const PLAIN: DeviceCaps = DeviceCaps {
         subgroups: false,
         subgroup_max: 0,
