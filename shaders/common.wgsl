@@ -27,3 +27,11 @@ fn thread_id(th: Thread) -> u32 {
 fn uniform_words(nwg: vec3<u32>) -> u32 {
     return nwg.z - 1u;
 }
+
+// Texel `i` of the executor's scratch texture (ops::launch::Bind::Scratch: rows of
+// SCRATCH_WIDTH = 2048 texels).
+const SCRATCH_SHIFT: u32 = 11u;
+
+fn scratch_at(i: u32) -> vec2<u32> {
+    return vec2<u32>(i & ((1u << SCRATCH_SHIFT) - 1u), i >> SCRATCH_SHIFT);
+}

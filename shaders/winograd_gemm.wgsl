@@ -20,7 +20,9 @@ struct Params {
 
 // The Params words, read through `uniform_words` (common.wgsl): see there why.
 @group(0) @binding(0) var<uniform> words: array<vec4<u32>, 3>;
-@group(0) @binding(1) var<storage, read> v: array<vec4<f32>>;     // [ξ, ic, stride]
+// V [ξ, ic, stride4] in the executor's scratch texture (Bind::Scratch): on llvmpipe a
+// texel fetch is one vector gather where a storage load loops over the lanes.
+@group(0) @binding(1) var v: texture_2d<f32>;
 // Binding 2: the uniform weight array `w` (conv_acc.wgsl).
 @group(0) @binding(3) var<storage, read_write> m: array<vec4<f32>>; // [ξ, oc, stride]
 
@@ -58,15 +60,15 @@ fn main(th: Thread, @builtin(subgroup_invocation_id) lane: u32) {
         let w2 = weights(wrow + ci + 2u, lane);
         let w3 = weights(wrow + ci + 3u, lane);
         let r = row0 + ci * params.stride4;
-        let v0 = v[r];
-        let v1 = v[r + params.stride4];
-        let v2 = v[r + 2u * params.stride4];
-        let v3 = v[r + 3u * params.stride4];
+        let v0 = textureLoad(v, scratch_at(r), 0);
+        let v1 = textureLoad(v, scratch_at(r + params.stride4), 0);
+        let v2 = textureLoad(v, scratch_at(r + 2u * params.stride4), 0);
+        let v3 = textureLoad(v, scratch_at(r + 3u * params.stride4), 0);
         acc = tap(tap(tap(tap(acc, v0, w0.x, w0.y), v1, w1.x, w1.y), v2, w2.x, w2.y), v3, w3.x, w3.y);
     }
     for (var ci = ics4; ci < params.ics; ci++) {
         let wv = weights(wrow + ci, lane);
-        acc = tap(acc, v[row0 + ci * params.stride4], wv.x, wv.y);
+        acc = tap(acc, textureLoad(v, scratch_at(row0 + ci * params.stride4), 0), wv.x, wv.y);
     }
     if (s >= params.n4) { return; }
     var accs = array<vec4<f32>, 16>(acc.a0, acc.a1, acc.a2, acc.a3, acc.a4, acc.a5, acc.a6,

@@ -16,7 +16,8 @@ struct Params {
 
 // The Params words, read through `uniform_words` (common.wgsl): see there why.
 @group(0) @binding(0) var<uniform> words: array<vec4<u32>, 2>;
-@group(0) @binding(1) var<storage, read> v: array<vec4<f32>>;     // [ξ, ic, stride]
+// V [ξ, ic, stride4] in the executor's scratch texture (Bind::Scratch).
+@group(0) @binding(1) var v: texture_2d<f32>;
 // [launch ξ, ic, oc4] vec4s: f32 bits, or with HALF_U f16 (an f16-storage conv), two
 // vec4s a vec4 of words.
 @group(0) @binding(2) var<storage, read> u: array<vec4<u32>>;
@@ -50,7 +51,7 @@ fn main(th: Thread) {
     let urow = lxi * params.ic * params.oc4 + oq;
     for (var ci = 0u; ci < params.ic; ci++) {
         let wv = u_at(urow + ci * params.oc4);
-        let xv = v[vrow + ci * params.stride4];
+        let xv = textureLoad(v, scratch_at(vrow + ci * params.stride4), 0);
         acc.r0 += wv.x * xv;
         acc.r1 += wv.y * xv;
         acc.r2 += wv.z * xv;

@@ -23,7 +23,8 @@ struct Params {
 // The Params words, read through `uniform_words` (common.wgsl): see there why.
 @group(0) @binding(0) var<uniform> words: array<vec4<u32>, 4>;
 @group(0) @binding(1) var<storage, read> x: array<XT>;     // this part: [ics, id, ih, iw]
-@group(0) @binding(2) var<storage, read_write> v: array<vec4<f32>>; // [ξ, ic, stride]
+// V [ξ, ic, stride / 4] vec4s in the executor's scratch texture (Bind::Scratch).
+@group(0) @binding(2) var v: texture_storage_2d<rgba32float, write>;
 // The input again, as vec4s, for ROWS.
 @group(0) @binding(3) var<storage, read> x4: array<vec4<X4T>>;
 
@@ -140,6 +141,6 @@ fn main(th: Thread) {
     let stride4 = p.stride / 4u;
     let col = tl / 4u;
     for (var xi = 0u; xi < AZ * AY * AX; xi++) {
-        v[(xi * p.ic + p.ic0 + ci) * stride4 + col] = d[xi];
+        textureStore(v, scratch_at((xi * p.ic + p.ic0 + ci) * stride4 + col), d[xi]);
     }
 }

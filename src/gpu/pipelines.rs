@@ -178,11 +178,17 @@ fn layout_entries(
                 group: binding.group,
             });
         }
+        let buffer = |ty| wgpu::BindingType::Buffer {
+            ty,
+            has_dynamic_offset: false,
+            min_binding_size: None,
+        };
         let ty = match var.space {
-            naga::AddressSpace::Uniform => wgpu::BufferBindingType::Uniform,
-            naga::AddressSpace::Storage { access } => wgpu::BufferBindingType::Storage {
+            naga::AddressSpace::Uniform => buffer(wgpu::BufferBindingType::Uniform),
+            naga::AddressSpace::Storage { access } => buffer(wgpu::BufferBindingType::Storage {
                 read_only: !access.contains(naga::StorageAccess::STORE),
-            },
+            }),
+            naga::AddressSpace::Handle => scratch_texture(shader, &module.types[var.ty].inner)?,
             other => {
                 return Err(PipelineError::AddressSpace {
                     shader: shader.to_string(),
@@ -193,16 +199,56 @@ fn layout_entries(
         entries.push(wgpu::BindGroupLayoutEntry {
             binding: binding.binding,
             visibility: wgpu::ShaderStages::COMPUTE,
-            ty: wgpu::BindingType::Buffer {
-                ty,
-                has_dynamic_offset: false,
-                min_binding_size: None,
-            },
+            ty,
             count: None,
         });
     }
     entries.sort_by_key(|e| e.binding);
     Ok(entries)
+}
+
+/// The binding type of a texture a kernel declares: only the scratch texture's two
+/// views (`ops::launch::Bind::Scratch`), a `texture_2d<f32>` read by textureLoad and a
+/// `texture_storage_2d<rgba32float, write>`.
+fn scratch_texture(shader: &str, ty: &naga::TypeInner) -> Result<wgpu::BindingType, PipelineError> {
+    use naga::{ImageClass, ImageDimension, ScalarKind, StorageFormat};
+    let view_dimension = wgpu::TextureViewDimension::D2;
+    if let naga::TypeInner::Image {
+        dim: ImageDimension::D2,
+        arrayed: false,
+        class,
+    } = ty
+    {
+        match class {
+            ImageClass::Sampled {
+                kind: ScalarKind::Float,
+                multi: false,
+            } => {
+                return Ok(wgpu::BindingType::Texture {
+                    sample_type: wgpu::TextureSampleType::Float { filterable: false },
+                    view_dimension,
+                    multisampled: false,
+                })
+            }
+            ImageClass::Storage {
+                format: StorageFormat::Rgba32Float,
+                access,
+            } if !access.contains(naga::StorageAccess::LOAD) => {
+                return Ok(wgpu::BindingType::StorageTexture {
+                    access: wgpu::StorageTextureAccess::WriteOnly,
+                    format: wgpu::TextureFormat::Rgba32Float,
+                    view_dimension,
+                })
+            }
+            _ => {}
+        }
+    }
+    Err(PipelineError::AddressSpace {
+        shader: shader.to_string(),
+        space: format!(
+            "handle {ty:?} (textures: texture_2d<f32> or texture_storage_2d<rgba32float, write>)"
+        ),
+    })
 }
 
 impl PipelineCache {

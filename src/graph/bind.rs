@@ -12,7 +12,7 @@ use super::planner::MemoryPlan;
 use super::storage::{part_bytes, part_of};
 use super::{Graph, Node, ValueId, ValueKind};
 use crate::gpu::pipelines::Kernel;
-use crate::ops::launch::{uniform_bytes, Bind, Launch, TensorDesc};
+use crate::ops::launch::{uniform_bytes, Bind, Launch, TensorDesc, SCRATCH_WIDTH};
 use crate::ops::{op_err, OpError};
 
 /// Where the data of one part of a value lives.
@@ -43,13 +43,58 @@ fn upload(device: &wgpu::Device, label: &str, bytes: &[u8]) -> wgpu::Buffer {
 }
 
 /// Activation buffers, one per slot of a memory plan, or shared by the plans of
-/// several executors whose runs never overlap ([`super::planner::share`]).
+/// several executors whose runs never overlap ([`super::planner::share`]), and the
+/// scratch texture of their launches ([`Bind::Scratch`]).
 pub struct SlotArena {
     pub buffers: Vec<wgpu::Buffer>,
+    pub scratch: Option<ScratchTexture>,
+}
+
+/// The scratch texture: rgba32float, [`SCRATCH_WIDTH`] texels a row.
+pub struct ScratchTexture {
+    pub view: wgpu::TextureView,
+    /// Texels it holds.
+    pub texels: u64,
+}
+
+impl ScratchTexture {
+    /// A texture of at least `texels` texels, or why the device cannot hold one.
+    pub fn new(device: &wgpu::Device, texels: u64) -> Result<Self, OpError> {
+        let rows = texels.div_ceil(SCRATCH_WIDTH).max(1);
+        let max = device.limits().max_texture_dimension_2d as u64;
+        if rows > max || SCRATCH_WIDTH > max {
+            return op_err(format!(
+                "a launch needs a scratch texture of {texels} texels ({rows} rows of \
+                 {SCRATCH_WIDTH}), more than the device's 2D texture limit of {max}"
+            ));
+        }
+        let texture = device.create_texture(&wgpu::TextureDescriptor {
+            label: Some("scratch"),
+            size: wgpu::Extent3d {
+                width: SCRATCH_WIDTH as u32,
+                height: rows as u32,
+                depth_or_array_layers: 1,
+            },
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D2,
+            format: wgpu::TextureFormat::Rgba32Float,
+            usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::STORAGE_BINDING,
+            view_formats: &[],
+        });
+        Ok(Self {
+            view: texture.create_view(&Default::default()),
+            texels: rows * SCRATCH_WIDTH,
+        })
+    }
+
+    pub fn bytes(&self) -> u64 {
+        self.texels * 16
+    }
 }
 
 impl SlotArena {
-    pub fn new(device: &wgpu::Device, slot_bytes: &[u64]) -> Self {
+    pub fn new(device: &wgpu::Device, slot_bytes: &[u64], scratch: Option<ScratchTexture>) -> Self {
         let usage = wgpu::BufferUsages::STORAGE
             | wgpu::BufferUsages::COPY_DST
             | wgpu::BufferUsages::COPY_SRC;
@@ -65,12 +110,13 @@ impl SlotArena {
                 })
             })
             .collect();
-        Self { buffers }
+        Self { buffers, scratch }
     }
 
-    /// The buffers' bytes in all.
+    /// The buffers' and the scratch texture's bytes in all.
     pub fn bytes(&self) -> u64 {
-        self.buffers.iter().map(|b| b.size()).sum()
+        self.buffers.iter().map(|b| b.size()).sum::<u64>()
+            + self.scratch.as_ref().map_or(0, ScratchTexture::bytes)
     }
 }
 
@@ -138,6 +184,7 @@ impl Buffers {
 pub struct Binder<'a> {
     device: &'a wgpu::Device,
     buffers: &'a mut Buffers,
+    scratch: Option<&'a ScratchTexture>,
     shared: HashMap<*const Vec<u8>, usize>,
     keep_alive: Vec<Arc<Vec<u8>>>,
     /// Largest storage and uniform binding, in bytes.
@@ -149,12 +196,14 @@ impl<'a> Binder<'a> {
     pub fn new(
         device: &'a wgpu::Device,
         buffers: &'a mut Buffers,
+        scratch: Option<&'a ScratchTexture>,
         max_storage: u64,
         max_uniform: u64,
     ) -> Self {
         Self {
             device,
             buffers,
+            scratch,
             shared: HashMap::new(),
             keep_alive: Vec::new(),
             max_storage,
@@ -171,9 +220,21 @@ impl<'a> Binder<'a> {
         kernel: &Kernel,
         l: &Launch,
     ) -> Result<wgpu::BindGroup, OpError> {
-        let mut resources: Vec<(Loc, u64)> = Vec::new();
+        // Each bind's buffer and bytes; `None`: the scratch texture.
+        let mut resources: Vec<Option<(Loc, u64)>> = Vec::new();
         for (bi, b) in l.binds.iter().enumerate() {
             let (loc, size) = match b {
+                Bind::Scratch { texels, .. } => {
+                    let have = self.scratch.map_or(0, |s| s.texels);
+                    if *texels > have {
+                        return op_err(format!(
+                            "{}: needs {texels} scratch texels, the executor has {have}",
+                            l.shader
+                        ));
+                    }
+                    resources.push(None);
+                    continue;
+                }
                 Bind::Input { input, part } => {
                     let v = node.inputs[*input];
                     (
@@ -213,7 +274,7 @@ impl<'a> Binder<'a> {
                     "a binding of {size} bytes exceeds the device limit of {limit}"
                 ));
             }
-            resources.push((loc, size));
+            resources.push(Some((loc, size)));
         }
         let uniform = self
             .device
@@ -226,18 +287,27 @@ impl<'a> Binder<'a> {
             binding: 0,
             resource: uniform.as_entire_binding(),
         }];
-        for (i, &(loc, size)) in resources.iter().enumerate() {
-            let buffer = match loc {
-                Loc::Slot(s) => &self.buffers.slots[s],
-                Loc::Const(c) => &self.buffers.consts[c],
+        for (i, res) in resources.iter().enumerate() {
+            let resource = match *res {
+                None => {
+                    let tex = self.scratch.expect("checked above");
+                    wgpu::BindingResource::TextureView(&tex.view)
+                }
+                Some((loc, size)) => {
+                    let buffer = match loc {
+                        Loc::Slot(s) => &self.buffers.slots[s],
+                        Loc::Const(c) => &self.buffers.consts[c],
+                    };
+                    wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                        buffer,
+                        offset: 0,
+                        size: std::num::NonZeroU64::new(size),
+                    })
+                }
             };
             entries.push(wgpu::BindGroupEntry {
                 binding: i as u32 + 1,
-                resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
-                    buffer,
-                    offset: 0,
-                    size: std::num::NonZeroU64::new(size),
-                }),
+                resource,
             });
         }
         Ok(self.device.create_bind_group(&wgpu::BindGroupDescriptor {

@@ -77,7 +77,7 @@ pub fn half_bindings(
         let v = match b {
             Bind::Input { input, .. } => inputs[*input],
             Bind::Output { output, .. } => outputs[*output],
-            Bind::Const(_) => continue,
+            Bind::Const(_) | Bind::Scratch { .. } => continue,
         };
         if descs[v.0].dtype == DType::F16 {
             half.push(i as u32 + 1);

@@ -8,14 +8,14 @@
 
 use std::sync::{Arc, Mutex};
 
-use super::bind::{Binder, Buffers, SlotArena};
+use super::bind::{Binder, Buffers, ScratchTexture, SlotArena};
 use super::dispatch::{self, DeviceLimits};
 use super::planner::{self, MemoryPlan};
 use super::profile::{pass_seconds, GpuTimer, NodeTime, Profile};
 use super::storage::{self, part_of};
 use super::{Graph, GraphError, ValueId};
 use crate::gpu::{GpuContext, GpuError};
-use crate::ops::launch::TensorDesc;
+use crate::ops::launch::{Bind, TensorDesc};
 use crate::ops::OpError;
 use crate::tensor::HostTensor;
 
@@ -44,6 +44,9 @@ pub struct GpuExecutor {
     timer: Option<GpuTimer>,
     poison: Option<u32>,
     profile: Option<Profile>,
+    /// Profile runs time each node on the host instead of by GPU timestamps: native
+    /// builds on a software adapter (see `run_scoped`).
+    host_timed: bool,
 }
 
 impl GpuExecutor {
@@ -83,14 +86,41 @@ impl GpuExecutor {
             planned.push((graph, order, descs, plan));
         }
         let shared = planner::share(&planned.iter().map(|p| &p.3).collect::<Vec<_>>());
+        let resolved = planned
+            .iter()
+            .map(|(graph, order, descs, _)| {
+                dispatch::resolve(graph, order, descs, DeviceLimits::of(ctx))
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        // One scratch texture for the largest use any launch makes of it.
+        let texels = resolved
+            .iter()
+            .flatten()
+            .flat_map(|nl| &nl.launches)
+            .flat_map(|r| &r.launch.binds)
+            .filter_map(|b| match b {
+                Bind::Scratch { texels, .. } => Some(*texels),
+                _ => None,
+            })
+            .max();
         // Refuse what the device cannot hold before allocating anything.
-        storage::check_fits(&shared.bytes, ctx.limits.max_buffer_size, ctx.memory_budget)?;
-        let arena = Arc::new(SlotArena::new(&ctx.device, &shared.bytes));
+        let mut wanted = shared.bytes.clone();
+        wanted.extend(texels.map(|t| t * 16));
+        storage::check_fits(&wanted, ctx.limits.max_buffer_size, ctx.memory_budget)?;
+        let scratch = texels
+            .map(|t| ScratchTexture::new(&ctx.device, t))
+            .transpose()
+            .map_err(|source| GraphError::Op {
+                node: "scratch texture".into(),
+                source,
+            })?;
+        let arena = Arc::new(SlotArena::new(&ctx.device, &shared.bytes, scratch));
         planned
             .into_iter()
+            .zip(resolved)
             .zip(&shared.of_plan)
-            .map(|((graph, order, descs, plan), slots)| {
-                Self::build(ctx, graph, order, descs, plan, arena.clone(), slots)
+            .map(|(((graph, _, descs, plan), resolved), slots)| {
+                Self::build(ctx, graph, descs, plan, resolved, arena.clone(), slots)
             })
             .collect()
     }
@@ -98,17 +128,23 @@ impl GpuExecutor {
     fn build(
         ctx: &Arc<GpuContext>,
         graph: Graph,
-        order: Vec<usize>,
         descs: Vec<TensorDesc>,
         plan: MemoryPlan,
+        resolved: Vec<dispatch::NodeLaunches>,
         arena: Arc<SlotArena>,
         slots: &[usize],
     ) -> Result<Self, GraphError> {
         let device = &ctx.device;
-        let resolved = dispatch::resolve(&graph, &order, &descs, DeviceLimits::of(ctx))?;
         let slots = slots.iter().map(|&k| arena.buffers[k].clone()).collect();
         let mut buffers = Buffers::new(device, &graph, &descs, &plan, slots);
-        let steps = Self::prepare(ctx, &graph, &descs, &mut buffers, resolved)?;
+        let steps = Self::prepare(
+            ctx,
+            &graph,
+            &descs,
+            &mut buffers,
+            arena.scratch.as_ref(),
+            resolved,
+        )?;
         let readback = graph
             .outputs
             .iter()
@@ -142,6 +178,8 @@ impl GpuExecutor {
             timer,
             poison: None,
             profile: None,
+            host_timed: cfg!(not(target_arch = "wasm32"))
+                && crate::gpu::context::is_software(&ctx.info),
         })
     }
 
@@ -151,12 +189,14 @@ impl GpuExecutor {
         graph: &Graph,
         descs: &[TensorDesc],
         buffers: &mut Buffers,
+        scratch: Option<&ScratchTexture>,
         resolved: Vec<dispatch::NodeLaunches>,
     ) -> Result<Vec<Step>, GraphError> {
         let device = &ctx.device;
         let mut binder = Binder::new(
             device,
             buffers,
+            scratch,
             ctx.max_binding(),
             ctx.limits.max_uniform_buffer_binding_size,
         );
@@ -297,7 +337,37 @@ impl GpuExecutor {
             .ctx
             .device
             .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("run") });
+        let mut host_seconds = Vec::new();
         match &self.timer {
+            Some(_) if self.host_timed => {
+                // A software adapter: one submission a node, timed on the host.
+                // lavapipe's timestamps come out wrong once a kernel has used a texture
+                // (the scratch texture): the passes of other nodes then read as taking
+                // no time. On a CPU adapter the host clock around a submission and its
+                // wait is the node's time. The uploads above go first.
+                let device = &self.ctx.device;
+                let wait = || {
+                    device
+                        .poll(wgpu::PollType::wait_indefinitely())
+                        .map_err(|e| GraphError::Gpu(GpuError::Validation(e.to_string())))
+                };
+                queue.submit([]);
+                wait()?;
+                for step in &self.steps {
+                    let t = std::time::Instant::now();
+                    let mut enc = device.create_command_encoder(&Default::default());
+                    {
+                        let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                            label: Some(&self.graph.nodes[step.node].name),
+                            timestamp_writes: None,
+                        });
+                        record(&mut pass, step);
+                    }
+                    queue.submit([enc.finish()]);
+                    wait()?;
+                    host_seconds.push(t.elapsed().as_secs_f64());
+                }
+            }
             Some(timer) => {
                 for (i, step) in self.steps.iter().enumerate() {
                     let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
@@ -326,7 +396,7 @@ impl GpuExecutor {
         queue.submit([encoder.finish()]);
 
         let mut to_map: Vec<&wgpu::Buffer> = self.readback.iter().flat_map(|(_, b)| b).collect();
-        if let Some(timer) = &self.timer {
+        if let Some(timer) = self.timer.as_ref().filter(|_| !self.host_timed) {
             to_map.extend(timer.readback());
         }
         let mapped = map_all(&self.ctx.device, &to_map).await?;
@@ -344,8 +414,13 @@ impl GpuExecutor {
             outputs.push(HostTensor::from_bytes(&d.shape, d.dtype, &bytes));
         }
         if self.timer.is_some() {
-            let period = self.ctx.queue.get_timestamp_period() as f64;
-            let seconds = pass_seconds(&mapped[next..], self.steps.len(), period);
+            let (seconds, source) = if self.host_timed {
+                (host_seconds, "host clock a node (software adapter)")
+            } else {
+                let period = self.ctx.queue.get_timestamp_period() as f64;
+                let s = pass_seconds(&mapped[next..], self.steps.len(), period);
+                (s, "gpu timestamps")
+            };
             let nodes = self
                 .steps
                 .iter()
@@ -360,10 +435,7 @@ impl GpuExecutor {
                     }
                 })
                 .collect();
-            self.profile = Some(Profile {
-                nodes,
-                source: "gpu timestamps",
-            });
+            self.profile = Some(Profile { nodes, source });
         }
         Ok(outputs)
     }

@@ -121,7 +121,23 @@ pub enum Bind {
     /// Constant data the op prepared (weights re-laid out for the kernel); uploaded
     /// once when the executor is built.
     Const(Arc<Vec<u8>>),
+    /// The executor's scratch texture, of which the launch uses the first `texels`
+    /// vec4<f32> texels: written through a write-only `texture_storage_2d<rgba32float,
+    /// write>` (`write`) or read through a `texture_2d<f32>` (textureLoad). Texel `i`
+    /// lies at `(i % SCRATCH_WIDTH, i / SCRATCH_WIDTH)` (`scratch_at` in common.wgsl).
+    ///
+    /// Why a texture: on llvmpipe (Mesa 22.3) every storage-buffer load is a loop over
+    /// the SIMD lanes, while a texel fetch is one vector gather; a GEMM that reads its
+    /// streamed operand from a texture ran 4x faster (examples/gemm_bench). One texture
+    /// serves every node of the executors sharing an arena, so nothing may stay in it
+    /// from one node to the next.
+    Scratch { texels: u64, write: bool },
 }
+
+/// Texels per row of the scratch texture ([`Bind::Scratch`]); a power of two, so that
+/// the kernels find a texel's row and column by shift and mask (`SCRATCH_SHIFT` in
+/// common.wgsl), and within WebGPU's guaranteed 2D texture size of 8192.
+pub const SCRATCH_WIDTH: u64 = 2048;
 
 impl Bind {
     /// Part `part` of input `input` where the launch has it, else [`unused`] (a kernel

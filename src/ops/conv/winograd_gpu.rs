@@ -11,11 +11,12 @@
 //! - shaders/winograd_output.wgsl: the output transform and the conv's epilogue, one
 //!   launch per output part.
 //!
-//! V and M are the op's two f32 scratch outputs (live during the node only), one block
-//! of tiles each: [`BLOCK_BYTES`] ([`BLOCK_BYTES_F16`] for an f16-storage conv, or the
-//! op's override) bounds the larger, so the
-//! transforms stay in f32 and the planned memory grows by about twice that (a block has
-//! at least 4 tiles). The three kernels pass V and M through memory: a kernel that kept
+//! V and M are f32, one block of tiles each: V in the executor's scratch texture
+//! (`Bind::Scratch`: the products read it by texel fetches, which llvmpipe runs 4x
+//! faster than storage loads), M the op's scratch output (live during the node only).
+//! [`BLOCK_BYTES`] ([`BLOCK_BYTES_F16`] for an f16-storage conv, or the op's override)
+//! bounds the larger, so the transforms stay in f32 and the device holds about twice
+//! that more (a block has at least 4 tiles). The three kernels pass V and M through memory: a kernel that kept
 //! them in workgroup memory would have to hold all 144 ξ of its tiles for the output
 //! transform.
 
@@ -137,12 +138,14 @@ impl Plan {
         self.n_tiles.div_ceil(self.block)
     }
 
-    /// The shapes of the two f32 scratch outputs V and M (flat).
-    pub fn scratch_shapes(&self, g: &Geom) -> [Vec<usize>; 2] {
-        [
-            vec![self.n_xi * g.ic * self.block],
-            vec![self.n_xi * g.oc * self.block],
-        ]
+    /// The shape of the f32 scratch output M (flat).
+    pub fn scratch_shapes(&self, g: &Geom) -> Vec<Vec<usize>> {
+        vec![vec![self.n_xi * g.oc * self.block]]
+    }
+
+    /// The vec4 texels of V, `[ξ, ic, block / 4]`, in the executor's scratch texture.
+    pub fn v_texels(&self, g: &Geom) -> u64 {
+        (self.n_xi * g.ic * self.block / 4) as u64
     }
 
     fn alphas(&self) -> [(&'static str, f64); 3] {
@@ -345,7 +348,7 @@ impl Conv {
     }
 
     /// The launches of `plan` on input `ins[0]` (and the residual `ins[1]`) giving
-    /// `outs` = (y, V, M).
+    /// `outs` = (y, M); V lives in the executor's scratch texture.
     pub(super) fn winograd_launches(
         &self,
         g: &Geom,
@@ -361,20 +364,28 @@ impl Conv {
                 ins[1].parts, y.parts
             ));
         }
-        if !(outs[1].is_single() && outs[2].is_single()) {
+        if !outs[1].is_single() {
             return op_err(format!(
-                "conv {:?}: a block of its Winograd transformed values ({} bytes) exceeds \
-                 the device's storage binding; run with {}=1",
+                "conv {:?}: a block of its Winograd products ({} bytes) exceeds the \
+                 device's storage binding; run with {}=1",
                 x.shape,
-                4 * outs[1].numel().max(outs[2].numel()),
+                4 * outs[1].numel(),
                 winograd::DISABLE_ENV
             ));
         }
         let in_place = y.over_input == Some(1);
         let half = self.half_weights();
-        let (v, m) = (
+        let texels = plan.v_texels(g);
+        let (v_out, v, m) = (
+            Bind::Scratch {
+                texels,
+                write: true,
+            },
+            Bind::Scratch {
+                texels,
+                write: false,
+            },
             Bind::Output { output: 1, part: 0 },
-            Bind::Output { output: 2, part: 0 },
         );
         let consts = plan.alphas();
         let stride = plan.block;
@@ -404,7 +415,7 @@ impl Conv {
                 };
                 let l = Launch::new("winograd_input.wgsl", "main", &params)
                     .bind(Bind::Input { input: 0, part: pi })
-                    .bind(v.clone())
+                    .bind(v_out.clone())
                     .bind(Bind::Input { input: 0, part: pi })
                     .constant("ROWS", plan.rows as u8 as f64)
                     .threads((ics.len() * nb4 / 4) as u64);
