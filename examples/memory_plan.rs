@@ -11,7 +11,7 @@ use sphere::graph::{planner, storage, Graph, ValueKind};
 use sphere::model::engine::model_graphs;
 use sphere::model::random::random_weights;
 use sphere::model::{Config, EngineOptions, Precision};
-use sphere::ops::launch::{Bind, DeviceCaps};
+use sphere::ops::launch::{Bind, DeviceCaps, SCRATCH_WIDTH};
 
 const MIB: f64 = 1048576.0;
 
@@ -31,6 +31,7 @@ fn main() {
     let graphs = model_graphs(&cfg, &weights, options).expect("graphs");
     let mut plans = Vec::new();
     let mut weight_bytes = 0;
+    let mut scratch_texels = 0;
     for (name, graph) in [("image", &graphs.image), ("scene", &graphs.scene)] {
         let order = graph.topo_order().unwrap();
         let mut descs = storage::describe(graph, 128 << 20).unwrap();
@@ -49,7 +50,8 @@ fn main() {
         if name == "scene" {
             print_peak(graph, &order, &plan);
         }
-        let consts = const_bytes(graph, &order, &descs);
+        let (consts, texels) = const_bytes(graph, &order, &descs);
+        scratch_texels = scratch_texels.max(texels);
         weight_bytes += consts.iter().map(|c| c.0).sum::<u64>();
         let top: Vec<String> = consts
             .iter()
@@ -60,11 +62,16 @@ fn main() {
         plans.push(plan);
     }
     let shared = planner::share(&plans.iter().collect::<Vec<_>>());
+    // The executor's scratch texture (Bind::Scratch), whole rows of SCRATCH_WIDTH texels.
+    let scratch = scratch_texels.next_multiple_of(SCRATCH_WIDTH) * 16;
+    let activations = shared.total() + scratch;
     println!(
-        "activations {:.1} MiB (shared by both graphs), weights {:.1} MiB, total {:.1} MiB",
-        shared.total() as f64 / MIB,
+        "activations {:.1} MiB (shared by both graphs; {:.1} MiB of them the scratch \
+         texture), weights {:.1} MiB, total {:.1} MiB",
+        activations as f64 / MIB,
+        scratch as f64 / MIB,
         weight_bytes as f64 / MIB,
-        (shared.total() + weight_bytes) as f64 / MIB
+        (activations + weight_bytes) as f64 / MIB
     );
 }
 
@@ -101,12 +108,12 @@ fn print_peak(graph: &Graph, order: &[usize], plan: &planner::MemoryPlan) {
 }
 
 /// Device bytes of the ops' constant data (weights re-laid out for the kernels), by
-/// node, largest first.
+/// node, largest first, and the most scratch-texture texels a launch uses.
 fn const_bytes(
     graph: &Graph,
     order: &[usize],
     descs: &[sphere::ops::launch::TensorDesc],
-) -> Vec<(u64, String)> {
+) -> (Vec<(u64, String)>, u64) {
     let limits = DeviceLimits {
         caps: DeviceCaps::with_subgroups(8),
         max_workgroups: 65535,
@@ -137,5 +144,15 @@ fn const_bytes(
         .sum();
     per.push((graph_consts, "(graph constants)".into()));
     per.sort_by_key(|p| std::cmp::Reverse(p.0));
-    per
+    let texels = steps
+        .iter()
+        .flat_map(|st| &st.launches)
+        .flat_map(|r| &r.launch.binds)
+        .filter_map(|b| match b {
+            Bind::Scratch { texels, .. } => Some(*texels),
+            _ => None,
+        })
+        .max()
+        .unwrap_or(0);
+    (per, texels)
 }

@@ -35,6 +35,9 @@ struct Params {
     oc0: u32, ic0: u32, blocks: u32, per_block: u32,
     accumulate: u32, epilogue: u32, relu: u32, residual: u32,
     partial: u32,
+    // The launch's output positions (vec4 columns, in the order `position` counts
+    // them): `ns` from `s0`.
+    s0: u32, ns: u32,
 }
 
 @group(0) @binding(0) var<uniform> params: Params;
@@ -50,6 +53,12 @@ struct Params {
 // The output and the residual again, as vec4s, for OUT4.
 @group(0) @binding(8) var<storage, read_write> y4: array<vec4<Y4T>>;
 @group(0) @binding(9) var<storage, read> res4: array<vec4<R4T>>;
+// main_k1 with TEX: the input staged by conv_stage.wgsl in the executor's scratch
+// texture, texel (ci, s - s0) = the 4 inputs of output column s of channel ci of the
+// chunk. llvmpipe fetches a texel with one vector gather where a storage load loops
+// over the lanes (ops::launch::Bind::Scratch).
+@group(0) @binding(10) var xt: texture_2d<f32>;
+override TEX: bool = false;
 
 // Input rows read as aligned vec4s (x4), as src/ops/conv/schedule.rs decides:
 // main_k3s1: rows of a multiple of 4, padding 1 and output width = input width, so a
@@ -65,19 +74,21 @@ override OUT4: bool = false;
 
 // A thread's channel block (first channel, first weight tap) and output position,
 // clamped for threads past the last position (they still supply weights to the others).
-struct Pos { live: bool, x0: u32, oy: u32, oz: u32, oc0: u32, wbase: u32 }
+// `col`: the clamped position's column within the launch (s - s0).
+struct Pos { live: bool, x0: u32, oy: u32, oz: u32, oc0: u32, wbase: u32, col: u32 }
 
 fn position(t: u32) -> Pos {
     let blk = t / params.per_block;
-    let s = t % params.per_block;
+    let s = params.s0 + t % params.per_block;
     let owb = (params.g.ow + 3u) / 4u;
-    let n_pos = params.g.od * params.g.oh * owb;
-    var r = min(s, n_pos - 1u);
+    let end = params.s0 + params.ns;
+    let c = min(s, end - 1u);
+    var r = c;
     let xb = r % owb;
     r = r / owb;
     let taps = params.g.kd * params.g.kh * params.g.kw;
-    return Pos(s < n_pos, xb * 4u, r % params.g.oh, r / params.g.oh,
-               params.oc0 + blk * 16u, blk * params.g.ic * taps);
+    return Pos(s < end, xb * 4u, r % params.g.oh, r / params.g.oh,
+               params.oc0 + blk * 16u, blk * params.g.ic * taps, c - params.s0);
 }
 
 // Start of input row (ci, iz, iy) clamped into the tensor, and whether it is inside.
@@ -353,24 +364,27 @@ fn main_k1(th: Thread, @builtin(subgroup_invocation_id) lane: u32) {
         let w1 = weights(p.wbase + ci + 1u, lane);
         let w2 = weights(p.wbase + ci + 2u, lane);
         let w3 = weights(p.wbase + ci + 3u, lane);
-        let x0 = k1_input(ci, plane, offset, p.x0, i0, sw);
-        let x1 = k1_input(ci + 1u, plane, offset, p.x0, i0, sw);
-        let x2 = k1_input(ci + 2u, plane, offset, p.x0, i0, sw);
-        let x3 = k1_input(ci + 3u, plane, offset, p.x0, i0, sw);
+        let x0 = k1_input(ci, plane, offset, p, i0, sw);
+        let x1 = k1_input(ci + 1u, plane, offset, p, i0, sw);
+        let x2 = k1_input(ci + 2u, plane, offset, p, i0, sw);
+        let x3 = k1_input(ci + 3u, plane, offset, p, i0, sw);
         acc = tap(tap(tap(tap(acc, x0, w0.x, w0.y), x1, w1.x, w1.y), x2, w2.x, w2.y), x3, w3.x, w3.y);
     }
     for (var ci = ic4; ci < params.g.ic; ci++) {
         let wv = weights(p.wbase + ci, lane);
-        acc = tap(acc, k1_input(ci, plane, offset, p.x0, i0, sw), wv.x, wv.y);
+        acc = tap(acc, k1_input(ci, plane, offset, p, i0, sw), wv.x, wv.y);
     }
     store_any(p, acc, lane);
 }
 
 // main_k1's 4 inputs of channel ci.
-fn k1_input(ci: u32, plane: u32, offset: u32, x0: u32, i0: i32, sw: i32) -> vec4<f32> {
+fn k1_input(ci: u32, plane: u32, offset: u32, p: Pos, i0: i32, sw: i32) -> vec4<f32> {
+    if (TEX) {
+        return textureLoad(xt, scratch_at(ci * params.ns + p.col), 0);
+    }
     let row = vec2<u32>((params.ic0 + ci) * plane + offset, 1u);
     if (ALIGNED) {
-        return vec4<f32>(x4[(row.x + x0) / 4u]);
+        return vec4<f32>(x4[(row.x + p.x0) / 4u]);
     }
     return vec4<f32>(x_at(row, i0), x_at(row, i0 + sw), x_at(row, i0 + 2 * sw),
                      x_at(row, i0 + 3 * sw));

@@ -356,6 +356,76 @@ fn pointwise_conv_as_gemm() {
     }
 }
 
+/// 1x1 convolutions on subgroups stage their input in the scratch texture
+/// (conv_stage.wgsl) and multiply it in ranges of positions: stride 1 (flattened,
+/// position counts not a multiple of 4) and stride 2 in 2D and 3D, with residual and
+/// ReLU, staged in ranges of 5 columns (the last one shorter) and in one range, against
+/// the CPU reference, for f32 and f16 outputs.
+#[test]
+fn staged_pointwise_conv_in_ranges_of_positions() {
+    use sphere::DType;
+    for (ic, oc, dims, stride, residual) in [
+        (12, 20, vec![7, 9], 1, true),
+        (8, 33, vec![9, 13], 2, false),
+        (5, 17, vec![5, 7, 11], 2, true),
+        (64, 16, vec![3, 5, 7], 1, false),
+    ] {
+        let mut wshape = vec![oc, ic];
+        wshape.extend(std::iter::repeat_n(1, dims.len()));
+        let mut xshape = vec![ic];
+        xshape.extend(&dims);
+        let out: Vec<usize> = dims.iter().map(|d| (d - 1) / stride + 1).collect();
+        let mut yshape = vec![oc];
+        yshape.extend(&out);
+        let mut ins = vec![random_tensor(&xshape, 50)];
+        if residual {
+            ins.push(random_tensor(&yshape, 51));
+        }
+        // Output columns: 4 outputs of one row each; stride 1 runs on the positions
+        // flattened into one row.
+        let rows: usize = out[..out.len() - 1].iter().product();
+        let columns = if stride == 1 {
+            (rows * out[out.len() - 1]).div_ceil(4)
+        } else {
+            rows * out[out.len() - 1].div_ceil(4)
+        };
+        for (texels, dtype) in [
+            (ic * 5, DType::F32),
+            (usize::MAX, DType::F32),
+            (ic * 5, DType::F16),
+        ] {
+            let conv = Conv::new(
+                random_tensor(&wshape, 52),
+                Some(random_values(oc, 53)),
+                stride,
+                0,
+            )
+            .relu(true)
+            .with_residual(residual)
+            .stage_texels(texels)
+            .storing(dtype);
+            let label =
+                format!("staged 1x1 {ic}->{oc} {dims:?} stride {stride} {texels} texels {dtype:?}");
+            if texels != usize::MAX {
+                // A stage and at least one product launch a range.
+                let ranges = columns.div_ceil(5);
+                let n = common::dispatches(common::ctx(), Op::new(conv.clone()), &ins);
+                assert!(
+                    n >= 2 * ranges,
+                    "{label}: {n} dispatches for {ranges} ranges"
+                );
+            }
+            if dtype == DType::F16 {
+                let (got, want) = common::run_both_on(common::ctx(), Op::new(conv), &ins);
+                let f32_of = |t: &sphere::HostTensor| sphere::ops::cast::cast_cpu(t, DType::F32);
+                common::assert_close(&label, &f32_of(&got), &f32_of(&want), 1e-2, 1e-2);
+            } else {
+                common::check(&label, Op::new(conv), &ins);
+            }
+        }
+    }
+}
+
 /// Top-K (SPEC §4.4 anchors) with exact ties: scores quantized to a few levels, so that
 /// long runs of equal scores straddle the K-th place, plus -0 / +0 and negatives. The
 /// GPU indices equal the reference's, and both equal an independent sort by (descending

@@ -7,7 +7,7 @@ use std::sync::Arc;
 
 use bytemuck::{Pod, Zeroable};
 
-use super::schedule::{tiled_steps, TILE_OC, TILE_WEIGHTS};
+use super::schedule::{tiled_steps, TiledStep, TILE_OC, TILE_WEIGHTS};
 use super::{Conv, Geom};
 use crate::ops::launch::{unused, Bind, Launch, TensorDesc, WORKGROUP_SIZE};
 use crate::ops::{op_err, Launches};
@@ -79,6 +79,33 @@ struct TiledParams {
     epilogue: Epilogue,
     /// Partial sums go through the f32 scratch (an f16 output).
     partial: u32,
+    /// The launch's output positions (vec4 columns): `ns` from `s0`.
+    s0: u32,
+    ns: u32,
+}
+
+/// The uniform of conv_stage.wgsl.
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct StageParams {
+    g: ConvGeom,
+    ic0: u32,
+    ics: u32,
+    s0: u32,
+    ns: u32,
+}
+
+/// The most scratch texels a 1x1 conv stages at once (12 MiB: no more than the
+/// Winograd blocks of an f16-storage conv keep there, so the texture does not grow);
+/// larger inputs are staged and multiplied in ranges of positions.
+pub const STAGE_TEXELS: usize = 3 << 18;
+
+/// Whether 1x1 convolutions on subgroups stage their input in the scratch texture
+/// (conv_stage.wgsl, conv_tiled.wgsl `TEX`); off with `SPHERE_NO_STAGING=1`, read
+/// once, for A/B runs.
+pub fn staging() -> bool {
+    static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *ON.get_or_init(|| std::env::var("SPHERE_NO_STAGING").map_or(true, |v| v != "1"))
 }
 
 /// The uniform of pointwise.wgsl.
@@ -275,63 +302,156 @@ impl Conv {
                 ));
             }
         }
+        // 1x1: the input staged in the scratch texture, in ranges of positions that
+        // fit STAGE_TEXELS for the largest input-channel chunk.
+        let tex = entry == "main_k1" && staging();
+        let steps_of = |n_blocks| tiled_steps(n_blocks, &x.parts, g.taps(), partial);
+        let ranges: Vec<Range<usize>> = if tex {
+            let max_ics = y
+                .parts
+                .iter()
+                .flat_map(|o| steps_of(o.len().div_ceil(TILE_OC)))
+                .map(|st| st.ics)
+                .max()
+                .unwrap_or(1);
+            let per = (self.stage_texels / max_ics).max(1);
+            (0..positions)
+                .step_by(per)
+                .map(|s| s..(s + per).min(positions))
+                .collect()
+        } else {
+            std::iter::once(0..positions).collect()
+        };
         let mut out = Vec::new();
         for (po, ocs) in y.parts.iter().enumerate() {
             let bias = self.bias_bind(ocs.clone());
             let n_blocks = ocs.len().div_ceil(TILE_OC);
-            for st in tiled_steps(n_blocks, &x.parts, g.taps(), partial) {
-                let part_start = x.parts[st.part].start;
-                let ics = part_start + st.ic0..part_start + st.ic0 + st.ics;
-                let packed = self.pack_tiled(g, ics, ocs, st.block0, st.blocks);
-                let params = TiledParams {
-                    g: conv_geom(g, st.ics, ocs.len()),
-                    oc0: (st.block0 * TILE_OC) as u32,
-                    ic0: st.ic0 as u32,
-                    blocks: st.blocks as u32,
-                    per_block: per_block as u32,
-                    epilogue: self.epilogue(st.first, st.last),
-                    partial: partial as u32,
-                };
-                // vec4 stores where the rows allow them and the launch does not step
-                // through the f32 scratch (an f16 output's launches but a lone one).
-                // The output and residual are then bound only as vec4s: WebGPU forbids
-                // a writable binding that aliases another.
-                let vec_store = out4 && (!partial || (st.first && st.last));
-                let bound = (
-                    Bind::Output {
-                        output: 0,
-                        part: po,
-                    },
-                    self.residual_bind(po),
-                );
-                let ((y, res), (y4, res4)) = if vec_store {
-                    ((unused(), unused()), bound)
+            for range in &ranges {
+                let per_block = if tex {
+                    range.len().next_multiple_of(WORKGROUP_SIZE as usize)
                 } else {
-                    (bound, (unused(), unused()))
+                    per_block
                 };
-                out.push(
-                    Launch::new("conv_tiled.wgsl", entry, &params)
-                        .bind(Bind::Input {
-                            input: 0,
-                            part: st.part,
-                        })
-                        .bind(const_bind(&packed))
-                        .bind(bias.clone())
-                        .bind(res)
-                        .bind(y)
-                        .bind(Bind::Input {
-                            input: 0,
-                            part: st.part,
-                        })
-                        .bind(scratch.clone())
-                        .bind(y4)
-                        .bind(res4)
-                        .constant("ALIGNED", aligned as u8 as f64)
-                        .constant("OUT4", vec_store as u8 as f64)
-                        .threads((st.blocks * per_block) as u64),
-                );
+                // The (input part, first channel) staged last.
+                let mut staged = None;
+                for st in steps_of(n_blocks) {
+                    if tex && staged != Some((st.part, st.ic0)) {
+                        out.push(self.stage_launch(g, &st, range));
+                        staged = Some((st.part, st.ic0));
+                    }
+                    out.push(self.tiled_launch(
+                        g,
+                        entry,
+                        [aligned, out4],
+                        (po, ocs),
+                        &st,
+                        x.parts[st.part].start,
+                        (range, per_block, tex),
+                        &bias,
+                        &scratch,
+                    ));
+                }
             }
         }
         Ok(out)
+    }
+
+    /// conv_stage.wgsl: the input channels of step `st` at the positions `range`
+    /// into the scratch texture.
+    fn stage_launch(&self, g: &Geom, st: &TiledStep, range: &Range<usize>) -> Launch {
+        let params = StageParams {
+            g: conv_geom(g, st.ics, g.oc),
+            ic0: st.ic0 as u32,
+            ics: st.ics as u32,
+            s0: range.start as u32,
+            ns: range.len() as u32,
+        };
+        Launch::new("conv_stage.wgsl", "main", &params)
+            .bind(Bind::Input {
+                input: 0,
+                part: st.part,
+            })
+            .bind(Bind::Scratch {
+                texels: (st.ics * range.len()) as u64,
+                write: true,
+            })
+            .threads((st.ics * range.len()) as u64)
+    }
+
+    /// One launch of conv_tiled.wgsl `entry`: step `st` (its input part starting at
+    /// channel `part_start`) of output part `po` (channels `ocs`) over the positions
+    /// `range`, `per_block` threads a block, reading the staged input when `tex`.
+    #[allow(clippy::too_many_arguments)]
+    fn tiled_launch(
+        &self,
+        g: &Geom,
+        entry: &'static str,
+        [aligned, out4]: [bool; 2],
+        (po, ocs): (usize, &Range<usize>),
+        st: &TiledStep,
+        part_start: usize,
+        (range, per_block, tex): (&Range<usize>, usize, bool),
+        bias: &Bind,
+        scratch: &Bind,
+    ) -> Launch {
+        let partial = self.out == DType::F16;
+        let ics = part_start + st.ic0..part_start + st.ic0 + st.ics;
+        let packed = self.pack_tiled(g, ics, ocs, st.block0, st.blocks);
+        let params = TiledParams {
+            g: conv_geom(g, st.ics, ocs.len()),
+            oc0: (st.block0 * TILE_OC) as u32,
+            ic0: st.ic0 as u32,
+            blocks: st.blocks as u32,
+            per_block: per_block as u32,
+            epilogue: self.epilogue(st.first, st.last),
+            partial: partial as u32,
+            s0: range.start as u32,
+            ns: range.len() as u32,
+        };
+        // vec4 stores where the rows allow them and the launch does not step
+        // through the f32 scratch (an f16 output's launches but a lone one).
+        // The output and residual are then bound only as vec4s: WebGPU forbids
+        // a writable binding that aliases another.
+        let vec_store = out4 && (!partial || (st.first && st.last));
+        let bound = (
+            Bind::Output {
+                output: 0,
+                part: po,
+            },
+            self.residual_bind(po),
+        );
+        let ((y, res), (y4, res4)) = if vec_store {
+            ((unused(), unused()), bound)
+        } else {
+            (bound, (unused(), unused()))
+        };
+        Launch::new("conv_tiled.wgsl", entry, &params)
+            .bind(Bind::Input {
+                input: 0,
+                part: st.part,
+            })
+            .bind(const_bind(&packed))
+            .bind(bias.clone())
+            .bind(res)
+            .bind(y)
+            .bind(Bind::Input {
+                input: 0,
+                part: st.part,
+            })
+            .bind(scratch.clone())
+            .bind(y4)
+            .bind(res4)
+            .bind(Bind::Scratch {
+                texels: if tex {
+                    (st.ics * range.len()) as u64
+                } else {
+                    0
+                },
+                write: false,
+            })
+            .constant("ALIGNED", aligned as u8 as f64)
+            .constant("OUT4", vec_store as u8 as f64)
+            .constant("TEX", tex as u8 as f64)
+            .threads((st.blocks * per_block) as u64)
     }
 }

@@ -38,7 +38,7 @@ use super::{op_err, OpError};
 use crate::tensor::{DType, HostTensor};
 use schedule::{Kernel, TILE_OC};
 
-mod launches;
+pub mod launches;
 pub mod schedule;
 pub mod winograd_gpu;
 
@@ -67,6 +67,9 @@ pub struct Conv {
     pub winograd_min_channels: usize,
     /// Winograd-transformed weights, made on first use (by either backend).
     pub winograd_weights: super::winograd::WeightCache,
+    /// The most scratch texels a 1x1 conv on subgroups stages at once
+    /// ([`launches::STAGE_TEXELS`]; tests make it small to cut positions into ranges).
+    pub stage_texels: usize,
 }
 
 /// Geometry normalised to three spatial axes.
@@ -112,6 +115,7 @@ impl Conv {
             winograd_block_bytes: winograd_gpu::block_bytes_from_env(),
             winograd_min_channels: winograd_gpu::MIN_CHANNELS,
             winograd_weights: Default::default(),
+            stage_texels: launches::STAGE_TEXELS,
         }
     }
     /// Stores the output as `dtype` (f32 or f16).
@@ -140,6 +144,12 @@ impl Conv {
     /// Bounds the GPU Winograd path's blocks of transformed values to `bytes`.
     pub fn winograd_block_bytes(mut self, bytes: usize) -> Self {
         self.winograd_block_bytes = Some(bytes);
+        self
+    }
+
+    /// Stages at most `texels` scratch texels at once (a 1x1 conv on subgroups).
+    pub fn stage_texels(mut self, texels: usize) -> Self {
+        self.stage_texels = texels.max(1);
         self
     }
 

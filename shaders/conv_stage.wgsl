@@ -1,0 +1,39 @@
+// Stages a 1x1 convolution's input for conv_tiled.wgsl's main_k1 with TEX (see
+// src/ops/conv/launches.rs): texel (ci, s - s0) of the executor's scratch texture is
+// the 4 inputs of output column s (4 consecutive outputs of one row, as conv_tiled's
+// `position` counts them; zero past the row's end) of input channel ic0 + ci, any
+// stride. The products then read each input once a block of 16 output channels by a
+// texel fetch instead of a storage load.
+#include "common.wgsl"
+#include "conv_geom.wgsl"
+#dtype XT 1
+
+struct Params {
+    g: ConvGeom,
+    // First input channel of the chunk (within the bound part), its channels; the
+    // launch's columns, `ns` from `s0`.
+    ic0: u32, ics: u32, s0: u32, ns: u32,
+}
+
+@group(0) @binding(0) var<uniform> params: Params;
+@group(0) @binding(1) var<storage, read> x: array<XT>;
+@group(0) @binding(2) var staged: texture_storage_2d<rgba32float, write>;
+
+@compute @workgroup_size(WG)
+fn main(th: Thread) {
+    let i = thread_id(th);
+    if (i >= params.ics * params.ns) { return; }
+    let g = params.g;
+    let ci = i / params.ns;
+    let s = params.s0 + i % params.ns;
+    let owb = (g.ow + 3u) / 4u;
+    let xb = s % owb;
+    let r = s / owb;
+    let row = (((params.ic0 + ci) * g.id + (r / g.oh) * g.sd) * g.ih + (r % g.oh) * g.sh) * g.iw;
+    var v = vec4<f32>(0.0);
+    for (var j = 0u; j < 4u; j++) {
+        let ox = xb * 4u + j;
+        if (ox < g.ow) { v[j] = f32(x[row + ox * g.sw]); }
+    }
+    textureStore(staged, scratch_at(i), v);
+}
