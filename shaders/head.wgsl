@@ -46,6 +46,11 @@ override NV: u32 = BX * BY * BZ;
 @group(0) @binding(6) var<storage, read_write> labels: array<u32>;
 @group(0) @binding(7) var<storage, read_write> v_voxel: array<f32>;
 @group(0) @binding(8) var<storage, read_write> v_gauss: array<f32>;
+// With TEX: the launch's x-slab of F_fused, [C, sx, Y, Z] from x-slice fx0, staged by
+// stage_rows.wgsl in the executor's scratch texture (4 floats a texel). llvmpipe
+// fetches a texel with one vector gather where a storage load loops over the lanes.
+@group(0) @binding(10) var feats_t: texture_2d<f32>;
+override TEX: bool = false;
 
 fn hw_at(i: u32) -> f32 { return hw[i >> 2u][i & 3u]; }
 fn lin_w(i: u32) -> f32 { return hw_at(i); }
@@ -84,6 +89,10 @@ fn sh(d: vec3<f32>, degree: u32, out: ptr<function, array<f32, 16>>) {
 }
 
 fn at(c: u32, i: u32, j: u32, k: u32) -> f32 {
+    if (TEX) {
+        let l = ((c * params.sx + i - params.fx0) * params.y + j) * params.z + k;
+        return textureLoad(feats_t, scratch_at(l >> 2u), 0)[l & 3u];
+    }
     return f32(feats[((c * params.x + i) * params.y + j) * params.z + k]);
 }
 
@@ -103,12 +112,12 @@ fn block_axis(b: u32, bn: u32, o: u32, n: u32) -> BlockAxis {
 @compute @workgroup_size(WG)
 fn main(th: Thread) {
     let t_id = thread_id(th);
-    if (t_id >= params.bx * params.by * params.bz) { return; }
+    if (t_id >= params.nbx * params.by * params.bz) { return; }
     let xo = params.x * params.u;
     let yo = params.y * params.u;
     let zo = params.z * params.u;
     let nv = xo * yo * zo;
-    let bxi = t_id / (params.by * params.bz);
+    let bxi = params.bx0 + t_id / (params.by * params.bz);
     let byi = (t_id / params.bz) % params.by;
     let bzi = t_id % params.bz;
     let ex = block_axis(bxi, BX, params.o, xo);

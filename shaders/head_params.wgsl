@@ -8,6 +8,9 @@ struct Params {
     // head.wgsl's blocks per axis and the grid offset of blocks and tiles (below),
     // the same along every axis.
     bx: u32, by: u32, bz: u32, o: u32,
+    // head.wgsl's launch: blocks bx0 .. bx0 + nbx along x; with TEX, F_fused's
+    // x-slices fx0 .. fx0 + sx staged in the scratch texture.
+    bx0: u32, nbx: u32, fx0: u32, sx: u32,
 }
 
 // Output voxel a lies in tile (a + o) / TILE along an axis of offset o.

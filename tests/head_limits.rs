@@ -61,5 +61,20 @@ fn head_equals_the_reference_at_every_upsample_factor() {
             eg <= 1e-5 * want[3].max_abs().max(1.0),
             "u={u}: V_gauss error {eg}"
         );
+        // The features staged in the scratch texture in x-slabs of 5 slices (of the
+        // 9: at least two slabs, each a staging and a head launch after the binning),
+        // and read from storage: the same bytes as in one slab.
+        let slice = c * 7 * 4;
+        for floats in [5 * slice, 0] {
+            let (op, ins) = common::head_case_staged(c, k, [4.0, 3.0, 2.0], u, floats);
+            if floats > 0 {
+                let n = common::dispatches(common::ctx(), op.clone(), &ins);
+                assert!(n >= 5, "u={u}: {n} dispatches");
+            }
+            let (other, _) = common::run_node_outputs(common::ctx(), op, &ins, 4);
+            for (o, (a, b)) in other.iter().zip(&got).enumerate() {
+                assert_eq!(a, b, "u={u}: output {o} with {floats} staged floats");
+            }
+        }
     }
 }

@@ -35,6 +35,11 @@ pub fn head(
         linear_bias: b.w.values("head.linear.bias"),
         with_gaussians,
         keep_logits,
+        stage_floats: if crate::ops::launch::staging() {
+            crate::ops::head::STAGE_FLOATS
+        } else {
+            0
+        },
     };
     let out = b.node("head", op, &[f_fused, gaussians, f_exp])?;
     if keep_logits {

@@ -51,6 +51,10 @@ pub struct HeadSplat {
     pub with_gaussians: bool,
     /// Also output V_voxel and V_gauss `[N, Xo, Yo, Zo]` (tests, debugging).
     pub keep_logits: bool,
+    /// The GPU head reads F_fused from the scratch texture, staged in x-slabs of at
+    /// most this many floats ([`x_slabs`]; [`STAGE_FLOATS`] by default, 0 with
+    /// `SPHERE_NO_STAGING=1`); 0: from storage.
+    pub stage_floats: usize,
 }
 
 /// The uniform of both passes (shaders/head_params.wgsl).
@@ -70,6 +74,66 @@ struct Params {
     /// head.wgsl's blocks per axis and their (and the tiles') offset.
     blocks: [u32; 3],
     offset: u32,
+    /// head.wgsl's launch: blocks `bx0..bx0 + nbx` along x, and the x-slices of
+    /// F_fused staged in the scratch texture, `sx` from `fx0` (`TEX`).
+    bx0: u32,
+    nbx: u32,
+    fx0: u32,
+    sx: u32,
+}
+
+/// The uniform of stage_rows.wgsl.
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct StageRowsParams {
+    rows: u32,
+    len: u32,
+    stride: u32,
+    src0: u32,
+}
+
+/// The most floats of F_fused the head stages in the scratch texture at once (12
+/// MiB, what the Winograd blocks of an f16-storage conv keep there, so the texture
+/// does not grow): `full`'s 128 x 128 x 128 x 16 go in x-slabs of 11 slices.
+pub const STAGE_FLOATS: usize = 3 << 20;
+
+/// Runs of whole blocks along x, each with the x-slices of F (`n` of them) its
+/// trilinear taps read, at most `max_slices` a run, as `(bx0, nbx, fx0, sx)`; `None`
+/// if a single block's taps need more. `dim` blocks of `bn` output voxels from offset
+/// `o` cover `out` voxels upsampled by `u`. The taps are widened by one slice on
+/// each side (clamped): the kernel's f32 division may round differently from the
+/// host's.
+pub fn x_slabs(
+    dim: usize,
+    bn: usize,
+    o: usize,
+    out: usize,
+    u: usize,
+    n: usize,
+    max_slices: usize,
+) -> Option<Vec<(usize, usize, usize, usize)>> {
+    let range = |b0: usize, b1: usize| {
+        let lo = (b0 * bn).saturating_sub(o).min(out - 1);
+        let hi = ((b1 * bn + bn - 1).saturating_sub(o)).min(out - 1);
+        let f0 = source(lo, u, n).0.saturating_sub(1);
+        let f1 = (source(hi, u, n).1 + 1).min(n - 1);
+        (f0, f1 + 1 - f0)
+    };
+    let mut slabs = Vec::new();
+    let mut b0 = 0;
+    while b0 < dim {
+        if range(b0, b0).1 > max_slices {
+            return None;
+        }
+        let mut b1 = b0;
+        while b1 + 1 < dim && range(b0, b1 + 1).1 <= max_slices {
+            b1 += 1;
+        }
+        let (f0, sx) = range(b0, b1);
+        slabs.push((b0, b1 + 1 - b0, f0, sx));
+        b0 = b1 + 1;
+    }
+    Some(slabs)
 }
 
 /// One output x-plane's results: labels `[Yo * Zo]`, logits `[N, Yo * Zo]`.
@@ -184,6 +248,43 @@ impl Blocks {
 }
 
 impl HeadSplat {
+    /// head.wgsl over the blocks `params` names; `texels`: reading F_fused's slab
+    /// from the scratch texture (`TEX`).
+    fn main_launch(
+        &self,
+        params: &Params,
+        f: &[usize],
+        blocks: &Blocks,
+        hw: &[f32],
+        texels: Option<u64>,
+    ) -> Launch {
+        let nb = [params.nbx, params.blocks[1], params.blocks[2]].map(|v| v as usize);
+        let logits = |o: usize| Bind::output_or_unused(self.keep_logits, o, 0);
+        Launch::new("head.wgsl", "main", params)
+            .constant("CH", f[0] as f64)
+            .constant("NC", self.classes as f64)
+            .constant("JN", self.coeffs() as f64)
+            .constant("DEG", self.sh_degree as f64)
+            .constant("BX", blocks.dims[0] as f64)
+            .constant("BY", blocks.dims[1] as f64)
+            .constant("BZ", blocks.dims[2] as f64)
+            .bind(Bind::Input { input: 0, part: 0 })
+            .bind(Bind::Output { output: 1, part: 0 })
+            .bind(Bind::Output { output: 1, part: 0 })
+            .bind(Bind::Input { input: 2, part: 0 })
+            .bind(const_f32(hw))
+            .bind(Bind::Output { output: 0, part: 0 })
+            .bind(logits(2))
+            .bind(logits(3))
+            .bind(Bind::Input { input: 2, part: 0 })
+            .bind(Bind::Scratch {
+                texels: texels.unwrap_or(0),
+                write: false,
+            })
+            .constant("TEX", texels.is_some() as u8 as f64)
+            .threads((nb[0] * nb[1] * nb[2]) as u64)
+    }
+
     fn coeffs(&self) -> usize {
         (self.sh_degree + 1) * (self.sh_degree + 1)
     }
@@ -424,8 +525,11 @@ impl OpKernel for HeadSplat {
             keep_logits: self.keep_logits as u32,
             blocks: nb.map(|v| v as u32),
             offset: blocks.offset as u32,
+            bx0: 0,
+            nbx: nb[0] as u32,
+            fx0: 0,
+            sx: f[1] as u32,
         };
-        let logits = |o: usize| Bind::output_or_unused(self.keep_logits, o, 0);
         // head.wgsl's uniform array: lin_w [N, C], norm_w [C], norm_b [C], lin_b [N]
         // (N * C + 2C + N <= 8736 floats at the largest C and N).
         let mut hw = Vec::with_capacity(UNIFORM_ARRAY_FLOATS);
@@ -438,25 +542,51 @@ impl OpKernel for HeadSplat {
             .bind(Bind::Input { input: 1, part: 0 })
             .bind(Bind::Output { output: 1, part: 0 })
             .threads((t[0] * t[1] * t[2]).max(k) as u64);
-        let main = Launch::new("head.wgsl", "main", &params)
-            .constant("CH", f[0] as f64)
-            .constant("NC", self.classes as f64)
-            .constant("JN", self.coeffs() as f64)
-            .constant("DEG", self.sh_degree as f64)
-            .constant("BX", blocks.dims[0] as f64)
-            .constant("BY", blocks.dims[1] as f64)
-            .constant("BZ", blocks.dims[2] as f64)
-            .bind(Bind::Input { input: 0, part: 0 })
-            .bind(Bind::Output { output: 1, part: 0 })
-            .bind(Bind::Output { output: 1, part: 0 })
-            .bind(Bind::Input { input: 2, part: 0 })
-            .bind(const_f32(&hw))
-            .bind(Bind::Output { output: 0, part: 0 })
-            .bind(logits(2))
-            .bind(logits(3))
-            .bind(Bind::Input { input: 2, part: 0 })
-            .threads((nb[0] * nb[1] * nb[2]) as u64);
-        Ok(vec![bin, main])
+        // F_fused staged in x-slabs in the scratch texture (one slab for `small`),
+        // unless one block's taps would not fit.
+        let slice = f[0] * f[2] * f[3];
+        let max_slices = self.stage_floats / slice;
+        let slabs = x_slabs(
+            nb[0],
+            blocks.dims[0],
+            blocks.offset,
+            out[0],
+            u,
+            f[1],
+            max_slices,
+        );
+        let mut launches = vec![bin];
+        let Some(slabs) = slabs else {
+            launches.push(self.main_launch(&params, f, &blocks, &hw, None));
+            return Ok(launches);
+        };
+        for (bx0, nbx, fx0, sx) in slabs {
+            let p = Params {
+                bx0: bx0 as u32,
+                nbx: nbx as u32,
+                fx0: fx0 as u32,
+                sx: sx as u32,
+                ..params
+            };
+            let rows = StageRowsParams {
+                rows: f[0] as u32,
+                len: (sx * f[2] * f[3]) as u32,
+                stride: (f[1] * f[2] * f[3]) as u32,
+                src0: (fx0 * f[2] * f[3]) as u32,
+            };
+            let texels = (f[0] * sx * f[2] * f[3]).div_ceil(4) as u64;
+            launches.push(
+                Launch::new("stage_rows.wgsl", "main", &rows)
+                    .bind(Bind::Input { input: 0, part: 0 })
+                    .bind(Bind::Scratch {
+                        texels,
+                        write: true,
+                    })
+                    .threads(texels),
+            );
+            launches.push(self.main_launch(&p, f, &blocks, &hw, Some(texels)));
+        }
+        Ok(launches)
     }
 
     /// Per output voxel: 8 taps per channel, LayerNorm, the N x C projection.
@@ -508,7 +638,45 @@ pub fn splat_rotated(
 
 #[cfg(test)]
 mod tests {
-    use super::{source, Blocks};
+    use super::{source, x_slabs, Blocks};
+
+    /// The slabs cover every block once, in order, each within `max` slices and
+    /// holding the taps of all its voxels (widened by one slice), at each upsampling
+    /// factor; a slab narrower than one block's taps is refused.
+    #[test]
+    fn x_slabs_cover_the_blocks_and_their_taps() {
+        for u in 1..=6 {
+            for n in [1, 2, 5, 9, 16] {
+                let out = n * u;
+                let blocks = Blocks::new(u, 8, 4, 4);
+                let (bn, o) = (blocks.dims[0], blocks.offset);
+                let dim = blocks.counts([out, out, out])[0];
+                for max in [5, 7, 40] {
+                    let slabs = x_slabs(dim, bn, o, out, u, n, max).expect("5 slices hold a block");
+                    let mut next = 0;
+                    for &(b0, nb, f0, sx) in &slabs {
+                        assert_eq!(b0, next, "u={u} n={n} max={max}: blocks in order");
+                        assert!(nb > 0 && sx <= max && f0 + sx <= n);
+                        for b in b0..b0 + nb {
+                            for v in 0..bn {
+                                let Some(d) = (b * bn + v).checked_sub(o).filter(|&d| d < out)
+                                else {
+                                    continue;
+                                };
+                                let (i0, i1, _) = source(d, u, n);
+                                assert!(f0 <= i0 && i1 < f0 + sx, "u={u} n={n}: voxel {d}");
+                            }
+                        }
+                        next = b0 + nb;
+                    }
+                    assert_eq!(next, dim);
+                }
+                if n >= 4 {
+                    assert!(x_slabs(dim, bn, o, out, u, n, 1).is_none());
+                }
+            }
+        }
+    }
 
     /// Every voxel of every block reads the taps of the block's first voxel in the
     /// grid, at each upsampling factor and grid size (what head.wgsl relies on).

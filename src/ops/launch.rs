@@ -134,6 +134,14 @@ pub enum Bind {
     Scratch { texels: u64, write: bool },
 }
 
+/// Whether the kernels that can stage their streamed operand in the scratch texture
+/// do (1x1 convolutions on subgroups, the voxel head); off with
+/// `SPHERE_NO_STAGING=1`, read once, for A/B runs.
+pub fn staging() -> bool {
+    static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *ON.get_or_init(|| std::env::var("SPHERE_NO_STAGING").map_or(true, |v| v != "1"))
+}
+
 /// Texels per row of the scratch texture ([`Bind::Scratch`]); a power of two, so that
 /// the kernels find a texel's row and column by shift and mask (`SCRATCH_SHIFT` in
 /// common.wgsl), and within WebGPU's guaranteed 2D texture size of 8192.

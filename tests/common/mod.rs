@@ -219,6 +219,18 @@ pub fn head_case_upsampled(
     spread: [f32; 3],
     upsample: usize,
 ) -> (Op, Vec<HostTensor>) {
+    head_case_staged(c, k, spread, upsample, sphere::ops::head::STAGE_FLOATS)
+}
+
+/// [`head_case_upsampled`] staging at most `stage_floats` floats of the features at
+/// once in the scratch texture (0: none, read from storage).
+pub fn head_case_staged(
+    c: usize,
+    k: usize,
+    spread: [f32; 3],
+    upsample: usize,
+    stage_floats: usize,
+) -> (Op, Vec<HostTensor>) {
     use sphere::ops::head::HeadSplat;
     use sphere::selfcheck::{random_tensor, random_values};
     let n = 20;
@@ -250,6 +262,7 @@ pub fn head_case_upsampled(
         linear_bias: random_values(n, 18),
         with_gaussians: true,
         keep_logits: true,
+        stage_floats,
     };
     (Op::new(head), vec![f, gauss, f_exp])
 }

@@ -9,7 +9,7 @@ use bytemuck::{Pod, Zeroable};
 
 use super::schedule::{tiled_steps, TiledStep, TILE_OC, TILE_WEIGHTS};
 use super::{Conv, Geom};
-use crate::ops::launch::{unused, Bind, Launch, TensorDesc, WORKGROUP_SIZE};
+use crate::ops::launch::{staging, unused, Bind, Launch, TensorDesc, WORKGROUP_SIZE};
 use crate::ops::{op_err, Launches};
 use crate::tensor::DType;
 
@@ -99,14 +99,6 @@ struct StageParams {
 /// Winograd blocks of an f16-storage conv keep there, so the texture does not grow);
 /// larger inputs are staged and multiplied in ranges of positions.
 pub const STAGE_TEXELS: usize = 3 << 18;
-
-/// Whether 1x1 convolutions on subgroups stage their input in the scratch texture
-/// (conv_stage.wgsl, conv_tiled.wgsl `TEX`); off with `SPHERE_NO_STAGING=1`, read
-/// once, for A/B runs.
-pub fn staging() -> bool {
-    static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
-    *ON.get_or_init(|| std::env::var("SPHERE_NO_STAGING").map_or(true, |v| v != "1"))
-}
 
 /// The uniform of pointwise.wgsl.
 #[repr(C)]
