@@ -59,6 +59,21 @@ struct Params {
 // over the lanes (ops::launch::Bind::Scratch).
 @group(0) @binding(10) var xt: texture_2d<f32>;
 override TEX: bool = false;
+// The other entries with TEX_PLAIN: the launch's input channels ic0 .. ic0 + ic staged
+// by stage_rows.wgsl as they lie in memory, 4 floats a texel, read by texel fetches
+// (x_scalar, x_vec) instead of storage loads.
+override TEX_PLAIN: bool = false;
+
+fn x_scalar(i: u32) -> f32 {
+    if (TEX_PLAIN) { return textureLoad(xt, scratch_at(i >> 2u), 0)[i & 3u]; }
+    return f32(x[i]);
+}
+
+// Four inputs from index 4 i (a multiple of 4).
+fn x_vec(i: u32) -> vec4<f32> {
+    if (TEX_PLAIN) { return textureLoad(xt, scratch_at(i), 0); }
+    return vec4<f32>(x4[i]);
+}
 
 // Input rows read as aligned vec4s (x4), as src/ops/conv/schedule.rs decides:
 // main_k3s1: rows of a multiple of 4, padding 1 and output width = input width, so a
@@ -96,14 +111,16 @@ fn position(t: u32) -> Pos {
 // rows read a real row and are masked to zero.
 fn input_row(ci: u32, iz: i32, iy: i32) -> vec2<u32> {
     let inside = iz >= 0 && iz < i32(params.g.id) && iy >= 0 && iy < i32(params.g.ih);
-    let row = (((params.ic0 + ci) * params.g.id + u32(clamp(iz, 0, i32(params.g.id) - 1))) * params.g.ih
+    // The staged channels start at the texture's first texel.
+    let c0 = select(params.ic0, 0u, TEX_PLAIN);
+    let row = (((c0 + ci) * params.g.id + u32(clamp(iz, 0, i32(params.g.id) - 1))) * params.g.ih
                + u32(clamp(iy, 0, i32(params.g.ih) - 1))) * params.g.iw;
     return vec2<u32>(row, u32(inside));
 }
 
 // x[row + i] for i in [0, iw), else 0.
 fn x_at(row: vec2<u32>, i: i32) -> f32 {
-    let v = f32(x[row.x + u32(clamp(i, 0, i32(params.g.iw) - 1))]);
+    let v = x_scalar(row.x + u32(clamp(i, 0, i32(params.g.iw) - 1)));
     return select(0.0, v, row.y != 0u && i >= 0 && i < i32(params.g.iw));
 }
 
@@ -238,7 +255,7 @@ fn main_k3s1(th: Thread, @builtin(subgroup_invocation_id) lane: u32) {
                 var xb: vec2<f32>;
                 if (ALIGNED) {
                     // Inputs x0-1 .. x0+4: one vec4 and its two neighbours.
-                    let mid = select(vec4<f32>(0.0), vec4<f32>(x4[(row.x + p.x0) / 4u]), row.y != 0u);
+                    let mid = select(vec4<f32>(0.0), x_vec((row.x + p.x0) / 4u), row.y != 0u);
                     xa = vec4<f32>(x_at(row, i0), mid.xyz);
                     xb = vec2<f32>(mid.w, x_at(row, i0 + 5));
                 } else {
@@ -281,8 +298,8 @@ fn main_k3s2(th: Thread, @builtin(subgroup_invocation_id) lane: u32) {
                 if (ALIGNED) {
                     // Padding 1: i0 + 1 = 2 x0, a multiple of 8 inside the row.
                     let v = (row.x + 2u * p.x0) / 4u;
-                    lo = select(vec4<f32>(0.0), vec4<f32>(x4[v]), row.y != 0u);
-                    hi = select(vec4<f32>(0.0), vec4<f32>(x4[v + 1u]), row.y != 0u);
+                    lo = select(vec4<f32>(0.0), x_vec(v), row.y != 0u);
+                    hi = select(vec4<f32>(0.0), x_vec(v + 1u), row.y != 0u);
                 } else {
                     lo = vec4<f32>(x_at(row, i0 + 1), x_at(row, i0 + 2), x_at(row, i0 + 3), x_at(row, i0 + 4));
                     hi = vec4<f32>(x_at(row, i0 + 5), x_at(row, i0 + 6), x_at(row, i0 + 7), x_at(row, i0 + 8));

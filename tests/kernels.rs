@@ -426,6 +426,66 @@ fn staged_pointwise_conv_in_ranges_of_positions() {
     }
 }
 
+/// The windowed convolutions on subgroups stage their input planes in the scratch
+/// texture (stage_rows.wgsl, conv_tiled `TEX_PLAIN`): every entry point (width 3
+/// stride 1 on aligned and unaligned rows, width 3 stride 2 aligned and not, the
+/// width-7 stem, any other window) with the planes in chunks of 2 or 3 channels (the
+/// last one shorter), f32 and f16 outputs, against the CPU reference.
+#[test]
+fn staged_windowed_convs_in_channel_chunks() {
+    use sphere::DType;
+    // (ic, oc, input dims, kernel, stride, padding)
+    for (ic, oc, dims, k, stride, pad) in [
+        (7, 20, vec![5, 6, 8], 3, 1, 1),
+        (5, 17, vec![4, 5, 7], 3, 1, 1),
+        (7, 16, vec![5, 6, 16], 3, 2, 1),
+        (5, 9, vec![5, 7, 11], 3, 2, 1),
+        (3, 18, vec![19, 26], 7, 2, 3),
+        (6, 11, vec![13, 10], 5, 2, 2),
+    ] {
+        let mut wshape = vec![oc, ic];
+        wshape.extend(std::iter::repeat_n(k, dims.len()));
+        let mut xshape = vec![ic];
+        xshape.extend(&dims);
+        let plane: usize = dims.iter().product();
+        let x = random_tensor(&xshape, 60);
+        for (chunk, dtype) in [(2, DType::F32), (3, DType::F32), (2, DType::F16)] {
+            let conv = Conv::new(
+                random_tensor(&wshape, 61),
+                Some(random_values(oc, 62)),
+                stride,
+                pad,
+            )
+            .relu(true)
+            .winograd(false)
+            .stage_texels(chunk * plane / 4)
+            .storing(dtype);
+            let label = format!(
+                "staged k{k} s{stride} {ic}->{oc} {dims:?}, {chunk} channels a chunk {dtype:?}"
+            );
+            // A staging and a product launch per chunk and block of 16 channels.
+            let launches = ic.div_ceil(chunk) * oc.div_ceil(16) * 2;
+            let n = common::dispatches(
+                common::ctx(),
+                Op::new(conv.clone()),
+                std::slice::from_ref(&x),
+            );
+            assert!(
+                n >= launches,
+                "{label}: {n} dispatches, {launches} expected"
+            );
+            if dtype == DType::F16 {
+                let (got, want) =
+                    common::run_both_on(common::ctx(), Op::new(conv), std::slice::from_ref(&x));
+                let f32_of = |t: &sphere::HostTensor| sphere::ops::cast::cast_cpu(t, DType::F32);
+                common::assert_close(&label, &f32_of(&got), &f32_of(&want), 1e-2, 1e-2);
+            } else {
+                common::check(&label, Op::new(conv), std::slice::from_ref(&x));
+            }
+        }
+    }
+}
+
 /// Top-K (SPEC §4.4 anchors) with exact ties: scores quantized to a few levels, so that
 /// long runs of equal scores straddle the K-th place, plus -0 / +0 and negatives. The
 /// GPU indices equal the reference's, and both equal an independent sort by (descending

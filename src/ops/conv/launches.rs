@@ -95,7 +95,17 @@ struct StageParams {
     ns: u32,
 }
 
-/// The most scratch texels a 1x1 conv stages at once (12 MiB: no more than the
+/// The uniform of stage_rows.wgsl.
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct StageRowsParams {
+    rows: u32,
+    len: u32,
+    stride: u32,
+    src0: u32,
+}
+
+/// The most scratch texels a conv stages at once (12 MiB: no more than the
 /// Winograd blocks of an f16-storage conv keep there, so the texture does not grow);
 /// larger inputs are staged and multiplied in ranges of positions.
 pub const STAGE_TEXELS: usize = 3 << 18;
@@ -283,7 +293,25 @@ impl Conv {
         // An f16 output keeps one block's partial sums in the f32 scratch (output 1).
         let partial = self.out == DType::F16;
         let scratch = Bind::output_or_unused(partial, 1, 0);
-        let chunked = x.parts.len() > 1 || super::schedule::overflows(g.ic, g.taps());
+        // 1x1: the input staged in the scratch texture by columns (below); any other
+        // window: its input channels as they lie, in chunks the texture holds.
+        let tex = entry == "main_k1" && staging();
+        let max_chunk = self.plain_chunk(g).filter(|_| entry != "main_k1");
+        let steps_of = |n_blocks| {
+            tiled_steps(
+                n_blocks,
+                &x.parts,
+                g.taps(),
+                partial,
+                max_chunk.unwrap_or(usize::MAX),
+            )
+        };
+        let chunked = x.parts.len() > 1
+            || y.parts.iter().any(|o| {
+                steps_of(o.len().div_ceil(TILE_OC))
+                    .iter()
+                    .any(|st| !(st.first && st.last))
+            });
         if let Some(d) = scratch_desc.filter(|_| chunked) {
             let outputs: usize = y.shape[1..].iter().product();
             if !d.is_single() || d.numel() < TILE_OC * outputs {
@@ -294,10 +322,8 @@ impl Conv {
                 ));
             }
         }
-        // 1x1: the input staged in the scratch texture, in ranges of positions that
-        // fit STAGE_TEXELS for the largest input-channel chunk.
-        let tex = entry == "main_k1" && staging();
-        let steps_of = |n_blocks| tiled_steps(n_blocks, &x.parts, g.taps(), partial);
+        // 1x1: in ranges of positions that fit `stage_texels` for the largest
+        // input-channel chunk.
         let ranges: Vec<Range<usize>> = if tex {
             let max_ics = y
                 .parts
@@ -331,6 +357,10 @@ impl Conv {
                         out.push(self.stage_launch(g, &st, range));
                         staged = Some((st.part, st.ic0));
                     }
+                    if max_chunk.is_some() && staged != Some((st.part, st.ic0)) {
+                        out.push(self.stage_plain_launch(g, &st));
+                        staged = Some((st.part, st.ic0));
+                    }
                     out.push(self.tiled_launch(
                         g,
                         entry,
@@ -338,7 +368,7 @@ impl Conv {
                         (po, ocs),
                         &st,
                         x.parts[st.part].start,
-                        (range, per_block, tex),
+                        (range, per_block, tex, max_chunk.is_some()),
                         &bias,
                         &scratch,
                     ));
@@ -346,6 +376,42 @@ impl Conv {
             }
         }
         Ok(out)
+    }
+
+    /// Input channels a launch stages as they lie in memory (the tiled kernels but
+    /// `main_k1`): as many planes as `stage_texels` holds; `None` when staging is off
+    /// or not one plane fits.
+    pub(super) fn plain_chunk(&self, g: &Geom) -> Option<usize> {
+        let plane: usize = g.i.iter().product();
+        let n = self.stage_texels.saturating_mul(4) / plane.max(1);
+        (staging() && n > 0).then_some(n)
+    }
+
+    /// Texels of step `st`'s staged input planes.
+    fn plain_texels(g: &Geom, st: &TiledStep) -> u64 {
+        (st.ics * g.i.iter().product::<usize>()).div_ceil(4) as u64
+    }
+
+    /// stage_rows.wgsl: step `st`'s input planes into the scratch texture.
+    fn stage_plain_launch(&self, g: &Geom, st: &TiledStep) -> Launch {
+        let plane: usize = g.i.iter().product();
+        let params = StageRowsParams {
+            rows: st.ics as u32,
+            len: plane as u32,
+            stride: plane as u32,
+            src0: (st.ic0 * plane) as u32,
+        };
+        let texels = Self::plain_texels(g, st);
+        Launch::new("stage_rows.wgsl", "main", &params)
+            .bind(Bind::Input {
+                input: 0,
+                part: st.part,
+            })
+            .bind(Bind::Scratch {
+                texels,
+                write: true,
+            })
+            .threads(texels)
     }
 
     /// conv_stage.wgsl: the input channels of step `st` at the positions `range`
@@ -382,7 +448,7 @@ impl Conv {
         (po, ocs): (usize, &Range<usize>),
         st: &TiledStep,
         part_start: usize,
-        (range, per_block, tex): (&Range<usize>, usize, bool),
+        (range, per_block, tex, plain): (&Range<usize>, usize, bool, bool),
         bias: &Bind,
         scratch: &Bind,
     ) -> Launch {
@@ -436,6 +502,8 @@ impl Conv {
             .bind(Bind::Scratch {
                 texels: if tex {
                     (st.ics * range.len()) as u64
+                } else if plain {
+                    Self::plain_texels(g, st)
                 } else {
                     0
                 },
@@ -444,6 +512,7 @@ impl Conv {
             .constant("ALIGNED", aligned as u8 as f64)
             .constant("OUT4", vec_store as u8 as f64)
             .constant("TEX", tex as u8 as f64)
+            .constant("TEX_PLAIN", plain as u8 as f64)
             .threads((st.blocks * per_block) as u64)
     }
 }

@@ -86,7 +86,9 @@ pub struct TiledStep {
 }
 
 /// The launches of one output part of `n_blocks` channel blocks over the input parts
-/// `parts` (ranges of input channels), for a kernel window of `taps` taps.
+/// `parts` (ranges of input channels), for a kernel window of `taps` taps, at most
+/// `max_chunk` input channels a launch (those the scratch texture holds when the input
+/// is staged; `usize::MAX`: no bound).
 ///
 /// Several whole blocks share a launch when a block's weights for all of a part's
 /// input channels fit the uniform array (small late layers: few positions, many
@@ -98,14 +100,16 @@ pub fn tiled_steps(
     parts: &[Range<usize>],
     taps: usize,
     partial: bool,
+    max_chunk: usize,
 ) -> Vec<TiledStep> {
     // Input channels per launch: all of a part's when a block's weights fit, else chunks.
     let chunk_of = |ics: usize| {
-        if overflows(ics, taps) {
+        let fit = if overflows(ics, taps) {
             TILE_WEIGHTS / (TILE_OC * taps)
         } else {
             ics
-        }
+        };
+        fit.min(max_chunk.max(1))
     };
     let step = |part: usize, block0: usize, blocks: usize, ic0: usize, chunk: usize| {
         let len = parts[part].len();
@@ -242,18 +246,18 @@ mod tests {
     fn small_layers_share_launches_and_large_ones_chunk() {
         // 27 taps x 16 channels x 32 input channels = 13824 floats: every block fits,
         // one block a launch (two would not fit).
-        let steps = tiled_steps(3, &parts(32), 27, false);
+        let steps = tiled_steps(3, &parts(32), 27, false, usize::MAX);
         assert_eq!(steps.len(), 3);
         assert!(steps
             .iter()
             .all(|s| s.blocks == 1 && s.first && s.last && s.ics == 32));
         // 8 input channels: 4 blocks in one launch (3456 floats a block).
-        let steps = tiled_steps(5, &parts(8), 27, false);
+        let steps = tiled_steps(5, &parts(8), 27, false, usize::MAX);
         let blocks: Vec<_> = steps.iter().map(|s| (s.block0, s.blocks)).collect();
         assert_eq!(blocks, vec![(0, 4), (4, 1)]);
         // 64 input channels overflow: chunks of 37 channels (16384 / 432), first and
         // last marked per block.
-        let steps = tiled_steps(2, &parts(64), 27, false);
+        let steps = tiled_steps(2, &parts(64), 27, false, usize::MAX);
         let chunks: Vec<_> = steps
             .iter()
             .map(|s| (s.block0, s.ic0, s.ics, s.first, s.last))
@@ -270,10 +274,37 @@ mod tests {
     }
 
     #[test]
+    fn staged_inputs_chunk_to_what_the_texture_holds() {
+        // 8 input channels fit the uniform array, but at most 3 are staged at once:
+        // chunks of 3, 3, 2 for each block, one block a launch.
+        let steps = tiled_steps(2, &parts(8), 27, false, 3);
+        let chunks: Vec<_> = steps
+            .iter()
+            .map(|s| (s.block0, s.blocks, s.ic0, s.ics, s.first, s.last))
+            .collect();
+        assert_eq!(
+            chunks,
+            vec![
+                (0, 1, 0, 3, true, false),
+                (0, 1, 3, 3, false, false),
+                (0, 1, 6, 2, false, true),
+                (1, 1, 0, 3, true, false),
+                (1, 1, 3, 3, false, false),
+                (1, 1, 6, 2, false, true),
+            ]
+        );
+        // A bound above the weights' chunk changes nothing.
+        assert_eq!(
+            tiled_steps(2, &parts(64), 27, false, 40),
+            tiled_steps(2, &parts(64), 27, false, usize::MAX)
+        );
+    }
+
+    #[test]
     fn split_inputs_accumulate_part_by_part() {
         let parts = [0..4, 4..8];
         let order = |partial| -> Vec<_> {
-            tiled_steps(2, &parts, 1, partial)
+            tiled_steps(2, &parts, 1, partial, usize::MAX)
                 .iter()
                 .map(|s| (s.block0, s.part, s.first, s.last))
                 .collect()
