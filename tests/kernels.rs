@@ -430,7 +430,8 @@ fn staged_pointwise_conv_in_ranges_of_positions() {
 /// texture (stage_rows.wgsl, conv_tiled `TEX_PLAIN`): every entry point (width 3
 /// stride 1 on aligned and unaligned rows, width 3 stride 2 aligned and not, the
 /// width-7 stem, any other window) with the planes in chunks of 2 or 3 channels (the
-/// last one shorter), f32 and f16 outputs, against the CPU reference.
+/// last one shorter) in f32, in one chunk for an f16 output (whose partial sums may not
+/// take more chunks than the weights do), against the CPU reference.
 #[test]
 fn staged_windowed_convs_in_channel_chunks() {
     use sphere::DType;
@@ -449,7 +450,7 @@ fn staged_windowed_convs_in_channel_chunks() {
         xshape.extend(&dims);
         let plane: usize = dims.iter().product();
         let x = random_tensor(&xshape, 60);
-        for (chunk, dtype) in [(2, DType::F32), (3, DType::F32), (2, DType::F16)] {
+        for (chunk, dtype) in [(2, DType::F32), (3, DType::F32), (ic, DType::F16)] {
             let conv = Conv::new(
                 random_tensor(&wshape, 61),
                 Some(random_values(oc, 62)),
@@ -458,13 +459,13 @@ fn staged_windowed_convs_in_channel_chunks() {
             )
             .relu(true)
             .winograd(false)
-            .stage_texels(chunk * plane / 4)
+            .stage_texels((chunk * plane).div_ceil(4))
             .storing(dtype);
             let label = format!(
                 "staged k{k} s{stride} {ic}->{oc} {dims:?}, {chunk} channels a chunk {dtype:?}"
             );
-            // A staging and a product launch per chunk and block of 16 channels.
-            let launches = ic.div_ceil(chunk) * oc.div_ceil(16) * 2;
+            // A staging and at least one product launch a chunk.
+            let launches = ic.div_ceil(chunk) * 2;
             let n = common::dispatches(
                 common::ctx(),
                 Op::new(conv.clone()),

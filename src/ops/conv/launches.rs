@@ -296,7 +296,7 @@ impl Conv {
         // 1x1: the input staged in the scratch texture by columns (below); any other
         // window: its input channels as they lie, in chunks the texture holds.
         let tex = entry == "main_k1" && staging();
-        let max_chunk = self.plain_chunk(g).filter(|_| entry != "main_k1");
+        let max_chunk = self.plain_chunk(g, partial).filter(|_| entry != "main_k1");
         let steps_of = |n_blocks| {
             tiled_steps(
                 n_blocks,
@@ -344,6 +344,15 @@ impl Conv {
         for (po, ocs) in y.parts.iter().enumerate() {
             let bias = self.bias_bind(ocs.clone());
             let n_blocks = ocs.len().div_ceil(TILE_OC);
+            let steps = steps_of(n_blocks);
+            // Each step's weights, packed once: the ranges of positions share them.
+            let weights: Vec<Bind> = steps
+                .iter()
+                .map(|st| {
+                    let ics = x.parts[st.part].start + st.ic0;
+                    const_bind(&self.pack_tiled(g, ics..ics + st.ics, ocs, st.block0, st.blocks))
+                })
+                .collect();
             for range in &ranges {
                 let per_block = if tex {
                     range.len().next_multiple_of(WORKGROUP_SIZE as usize)
@@ -352,7 +361,8 @@ impl Conv {
                 };
                 // The (input part, first channel) staged last.
                 let mut staged = None;
-                for st in steps_of(n_blocks) {
+                for (st, weights) in steps.iter().zip(&weights) {
+                    let st = *st;
                     if tex && staged != Some((st.part, st.ic0)) {
                         out.push(self.stage_launch(g, &st, range));
                         staged = Some((st.part, st.ic0));
@@ -367,7 +377,7 @@ impl Conv {
                         [aligned, out4],
                         (po, ocs),
                         &st,
-                        x.parts[st.part].start,
+                        weights,
                         (range, per_block, tex, max_chunk.is_some()),
                         &bias,
                         &scratch,
@@ -380,11 +390,15 @@ impl Conv {
 
     /// Input channels a launch stages as they lie in memory (the tiled kernels but
     /// `main_k1`): as many planes as `stage_texels` holds; `None` when staging is off
-    /// or not one plane fits.
-    pub(super) fn plain_chunk(&self, g: &Geom) -> Option<usize> {
+    /// or not one plane fits. With f16 partial sums (`partial`) only where that adds no chunks: each chunk of
+    /// each block is a launch with its own 64 KiB weight array, and an f16 conv's
+    /// blocks cannot share a launch (one block's partial sums at a time), which took
+    /// `full` in f16 over its 256 MiB.
+    pub(super) fn plain_chunk(&self, g: &Geom, partial: bool) -> Option<usize> {
         let plane: usize = g.i.iter().product();
         let n = self.stage_texels.saturating_mul(4) / plane.max(1);
-        (staging() && n > 0).then_some(n)
+        let weight_chunk = g.ic.min(TILE_WEIGHTS / (TILE_OC * g.taps()));
+        (staging() && n > 0 && (!partial || n >= weight_chunk)).then_some(n)
     }
 
     /// Texels of step `st`'s staged input planes.
@@ -436,9 +450,10 @@ impl Conv {
             .threads((st.ics * range.len()) as u64)
     }
 
-    /// One launch of conv_tiled.wgsl `entry`: step `st` (its input part starting at
-    /// channel `part_start`) of output part `po` (channels `ocs`) over the positions
-    /// `range`, `per_block` threads a block, reading the staged input when `tex`.
+    /// One launch of conv_tiled.wgsl `entry`: step `st` (its packed `weights`) of
+    /// output part `po` (channels `ocs`) over the positions `range`, `per_block`
+    /// threads a block, reading the input staged by columns (`tex`) or as it lies
+    /// (`plain`).
     #[allow(clippy::too_many_arguments)]
     fn tiled_launch(
         &self,
@@ -447,14 +462,12 @@ impl Conv {
         [aligned, out4]: [bool; 2],
         (po, ocs): (usize, &Range<usize>),
         st: &TiledStep,
-        part_start: usize,
+        weights: &Bind,
         (range, per_block, tex, plain): (&Range<usize>, usize, bool, bool),
         bias: &Bind,
         scratch: &Bind,
     ) -> Launch {
         let partial = self.out == DType::F16;
-        let ics = part_start + st.ic0..part_start + st.ic0 + st.ics;
-        let packed = self.pack_tiled(g, ics, ocs, st.block0, st.blocks);
         let params = TiledParams {
             g: conv_geom(g, st.ics, ocs.len()),
             oc0: (st.block0 * TILE_OC) as u32,
@@ -488,7 +501,7 @@ impl Conv {
                 input: 0,
                 part: st.part,
             })
-            .bind(const_bind(&packed))
+            .bind(weights.clone())
             .bind(bias.clone())
             .bind(res)
             .bind(y)

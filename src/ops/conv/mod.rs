@@ -240,16 +240,8 @@ impl Conv {
             return Vec::new();
         }
         let taps = self.weight.shape[2..].iter().product();
-        let ic = self.weight.shape[1];
-        // Chunks of input channels: those of the uniform weight array, and those of a
-        // staged input (the tiled kernels but the 1x1 one).
-        let staged_chunks = self
-            .geom(x)
-            .ok()
-            .filter(|g| !(g.k == [1, 1, 1] && g.p == [0, 0, 0]))
-            .and_then(|g| self.plain_chunk(&g))
-            .is_some_and(|n| n < ic);
-        if schedule::overflows(ic, taps) || staged_chunks {
+        // (A staged input adds no chunks to an f16 conv: `plain_chunk`.)
+        if schedule::overflows(self.weight.shape[1], taps) {
             let out = self.out_shape(x).expect("shape checked by the graph");
             vec![vec![TILE_OC, out[1..].iter().product()]]
         } else {

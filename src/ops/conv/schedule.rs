@@ -137,10 +137,12 @@ pub fn tiled_steps(
     } else {
         for (pi, ics) in parts.iter().enumerate() {
             let chunk = chunk_of(ics.len());
-            let per_launch = if chunk == ics.len() {
-                (TILE_WEIGHTS / (ics.len() * taps * TILE_OC)).min(n_blocks)
-            } else {
+            // Blocks a launch: as many as the uniform array holds for a chunk, but one
+            // with partial sums over several chunks (the f32 scratch holds one block).
+            let per_launch = if partial && chunk < ics.len() {
                 1
+            } else {
+                (TILE_WEIGHTS / (chunk * taps * TILE_OC)).clamp(1, n_blocks)
             };
             for b0 in (0..n_blocks).step_by(per_launch) {
                 for ic0 in (0..ics.len()).step_by(chunk) {
@@ -276,14 +278,25 @@ mod tests {
     #[test]
     fn staged_inputs_chunk_to_what_the_texture_holds() {
         // 8 input channels fit the uniform array, but at most 3 are staged at once:
-        // chunks of 3, 3, 2 for each block, one block a launch.
-        let steps = tiled_steps(2, &parts(8), 27, false, 3);
-        let chunks: Vec<_> = steps
-            .iter()
-            .map(|s| (s.block0, s.blocks, s.ic0, s.ics, s.first, s.last))
-            .collect();
+        // chunks of 3, 3, 2, the blocks sharing launches as the array allows (12 of
+        // 3 x 27 x 16 floats), one block a launch with f16 partial sums.
+        let chunks = |n_blocks, partial| -> Vec<_> {
+            tiled_steps(n_blocks, &parts(8), 27, partial, 3)
+                .iter()
+                .map(|s| (s.block0, s.blocks, s.ic0, s.ics, s.first, s.last))
+                .collect()
+        };
         assert_eq!(
-            chunks,
+            chunks(2, false),
+            vec![
+                (0, 2, 0, 3, true, false),
+                (0, 2, 3, 3, false, false),
+                (0, 2, 6, 2, false, true),
+            ]
+        );
+        assert_eq!(chunks(14, false).len(), 2 * 3);
+        assert_eq!(
+            chunks(2, true),
             vec![
                 (0, 1, 0, 3, true, false),
                 (0, 1, 3, 3, false, false),
