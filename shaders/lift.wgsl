@@ -31,6 +31,15 @@ fn read_params(o: u32) -> Params {
 @group(0) @binding(2) var<storage, read> proj: array<f32>;    // [T, 16]
 @group(0) @binding(3) var<storage, read_write> lifted: array<LT>; // [C, X, Y, Z]
 @group(0) @binding(4) var<storage, read_write> fov: array<u32>;    // [X, Y, Z]
+// With TEX: the features staged by stage_rows.wgsl in the executor's scratch texture,
+// as they lie (4 values a texel), read by texel fetches instead of storage loads.
+@group(0) @binding(5) var feats_t: texture_2d<f32>;
+override TEX: bool = false;
+
+fn feat(i: u32) -> f32 {
+    if (TEX) { return textureLoad(feats_t, scratch_at(i >> 2u), 0)[i & 3u]; }
+    return f32(feats[i]);
+}
 
 @compute @workgroup_size(WG)
 fn main(th: Thread) {
@@ -89,10 +98,10 @@ fn main(th: Thread) {
             let ti = tap_idx[t];
             let tw = tap_w[t];
             var s = 0.0;
-            s += f32(feats[base + ti.x]) * tw.x;
-            s += f32(feats[base + ti.y]) * tw.y;
-            s += f32(feats[base + ti.z]) * tw.z;
-            s += f32(feats[base + ti.w]) * tw.w;
+            s += feat(base + ti.x) * tw.x;
+            s += feat(base + ti.y) * tw.y;
+            s += feat(base + ti.z) * tw.z;
+            s += feat(base + ti.w) * tw.w;
             acc += s;
         }
         var out = 0.0;

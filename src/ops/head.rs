@@ -16,7 +16,9 @@ use bytemuck::{Pod, Zeroable};
 
 use super::contract::{InputDtype, InputMeta, Launches, OpKernel, OutputMeta};
 use super::gaussian::GAUSSIAN_LEN;
-use super::launch::{const_f32, Bind, DeviceCaps, Launch, TensorDesc, UNIFORM_ARRAY_FLOATS};
+use super::launch::{
+    const_f32, stage_rows, Bind, DeviceCaps, Launch, TensorDesc, STAGE_TEXELS, UNIFORM_ARRAY_FLOATS,
+};
 use super::sh::{rotation, sh_basis_into};
 use super::upsample::{blend, source};
 use super::{op_err, OpError};
@@ -82,20 +84,9 @@ struct Params {
     sx: u32,
 }
 
-/// The uniform of stage_rows.wgsl.
-#[repr(C)]
-#[derive(Clone, Copy, Pod, Zeroable)]
-struct StageRowsParams {
-    rows: u32,
-    len: u32,
-    stride: u32,
-    src0: u32,
-}
-
-/// The most floats of F_fused the head stages in the scratch texture at once (12
-/// MiB, what the Winograd blocks of an f16-storage conv keep there, so the texture
-/// does not grow): `full`'s 128 x 128 x 128 x 16 go in x-slabs of 11 slices.
-pub const STAGE_FLOATS: usize = 3 << 20;
+/// The most floats of F_fused the head stages in the scratch texture at once
+/// ([`STAGE_TEXELS`], 12 MiB): `full`'s 128 x 128 x 128 x 16 go in x-slabs of 11 slices.
+pub const STAGE_FLOATS: usize = 4 * STAGE_TEXELS;
 
 /// Runs of whole blocks along x, each with the x-slices of F (`n` of them) its
 /// trilinear taps read, at most `max_slices` a run, as `(bx0, nbx, fx0, sx)`; `None`
@@ -568,22 +559,9 @@ impl OpKernel for HeadSplat {
                 sx: sx as u32,
                 ..params
             };
-            let rows = StageRowsParams {
-                rows: f[0] as u32,
-                len: (sx * f[2] * f[3]) as u32,
-                stride: (f[1] * f[2] * f[3]) as u32,
-                src0: (fx0 * f[2] * f[3]) as u32,
-            };
-            let texels = (f[0] * sx * f[2] * f[3]).div_ceil(4) as u64;
-            launches.push(
-                Launch::new("stage_rows.wgsl", "main", &rows)
-                    .bind(Bind::Input { input: 0, part: 0 })
-                    .bind(Bind::Scratch {
-                        texels,
-                        write: true,
-                    })
-                    .threads(texels),
-            );
+            let yz = f[2] * f[3];
+            let (stage, texels) = stage_rows(0, 0, [f[0], sx * yz, f[1] * yz, fx0 * yz]);
+            launches.push(stage);
             launches.push(self.main_launch(&p, f, &blocks, &hw, Some(texels)));
         }
         Ok(launches)

@@ -142,6 +142,46 @@ pub fn staging() -> bool {
     *ON.get_or_init(|| std::env::var("SPHERE_NO_STAGING").map_or(true, |v| v != "1"))
 }
 
+/// The most texels a kernel stages in the scratch texture at once (12 MiB: what the
+/// Winograd blocks of an f16-storage conv keep there, so that staging does not grow the
+/// texture of the memory-lean mode).
+pub const STAGE_TEXELS: usize = 3 << 18;
+
+/// The uniform of stage_rows.wgsl.
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct StageRowsParams {
+    rows: u32,
+    len: u32,
+    stride: u32,
+    src0: u32,
+}
+
+/// A launch of shaders/stage_rows.wgsl: `rows` runs of `len` values of part `part` of
+/// input `input`, `stride` apart from value `src0`, into the scratch texture as they
+/// lie (4 values a texel, rows one after another); with the texels it fills.
+pub fn stage_rows(
+    input: usize,
+    part: usize,
+    [rows, len, stride, src0]: [usize; 4],
+) -> (Launch, u64) {
+    let params = StageRowsParams {
+        rows: rows as u32,
+        len: len as u32,
+        stride: stride as u32,
+        src0: src0 as u32,
+    };
+    let texels = (rows * len).div_ceil(4) as u64;
+    let launch = Launch::new("stage_rows.wgsl", "main", &params)
+        .bind(Bind::Input { input, part })
+        .bind(Bind::Scratch {
+            texels,
+            write: true,
+        })
+        .threads(texels);
+    (launch, texels)
+}
+
 /// Texels per row of the scratch texture ([`Bind::Scratch`]); a power of two, so that
 /// the kernels find a texel's row and column by shift and mask (`SCRATCH_SHIFT` in
 /// common.wgsl), and within WebGPU's guaranteed 2D texture size of 8192.

@@ -11,7 +11,7 @@ use bytemuck::{Pod, Zeroable};
 
 use super::contract::{InputDtype, InputMeta, Launches, OpKernel, OutputMeta};
 use super::fast::Columns;
-use super::launch::{DeviceCaps, Launch, TensorDesc};
+use super::launch::{stage_rows, staging, Bind, DeviceCaps, Launch, TensorDesc, STAGE_TEXELS};
 use super::{op_err, OpError};
 use crate::tensor::{DType, HostTensor};
 
@@ -282,9 +282,21 @@ impl OpKernel for Lift {
             voxel_size: self.voxel_size,
             stride: self.stride,
         };
-        Ok(vec![Launch::new("lift.wgsl", "main", &params)
+        // The image features staged in the scratch texture when they fit (`full`'s five
+        // frames of 128 x 24 x 77: 4.5 MiB), read by texel fetches (`TEX`).
+        let n = ins[0].numel();
+        let staged = (staging() && ins[0].is_single() && n <= 4 * STAGE_TEXELS)
+            .then(|| stage_rows(0, 0, [1, n, n, 0]));
+        let texels = staged.as_ref().map_or(0, |s| s.1);
+        let lift = Launch::new("lift.wgsl", "main", &params)
             .inputs(0..2)
             .outputs(0..2)
-            .threads((gx * gy * gz) as u64)])
+            .bind(Bind::Scratch {
+                texels,
+                write: false,
+            })
+            .constant("TEX", staged.is_some() as u8 as f64)
+            .threads((gx * gy * gz) as u64);
+        Ok(staged.map(|s| s.0).into_iter().chain([lift]).collect())
     }
 }

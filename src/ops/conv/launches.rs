@@ -9,7 +9,7 @@ use bytemuck::{Pod, Zeroable};
 
 use super::schedule::{tiled_steps, TiledStep, TILE_OC, TILE_WEIGHTS};
 use super::{Conv, Geom};
-use crate::ops::launch::{staging, unused, Bind, Launch, TensorDesc, WORKGROUP_SIZE};
+use crate::ops::launch::{stage_rows, staging, unused, Bind, Launch, TensorDesc, WORKGROUP_SIZE};
 use crate::ops::{op_err, Launches};
 use crate::tensor::DType;
 
@@ -95,20 +95,10 @@ struct StageParams {
     ns: u32,
 }
 
-/// The uniform of stage_rows.wgsl.
-#[repr(C)]
-#[derive(Clone, Copy, Pod, Zeroable)]
-struct StageRowsParams {
-    rows: u32,
-    len: u32,
-    stride: u32,
-    src0: u32,
-}
-
-/// The most scratch texels a conv stages at once (12 MiB: no more than the
-/// Winograd blocks of an f16-storage conv keep there, so the texture does not grow);
-/// larger inputs are staged and multiplied in ranges of positions.
-pub const STAGE_TEXELS: usize = 3 << 18;
+/// The most scratch texels a conv stages at once: [`crate::ops::launch::STAGE_TEXELS`];
+/// larger inputs are staged and multiplied in ranges of positions (1x1) or chunks of
+/// input channels (any other window).
+pub use crate::ops::launch::STAGE_TEXELS;
 
 /// The uniform of pointwise.wgsl.
 #[repr(C)]
@@ -409,23 +399,7 @@ impl Conv {
     /// stage_rows.wgsl: step `st`'s input planes into the scratch texture.
     fn stage_plain_launch(&self, g: &Geom, st: &TiledStep) -> Launch {
         let plane: usize = g.i.iter().product();
-        let params = StageRowsParams {
-            rows: st.ics as u32,
-            len: plane as u32,
-            stride: plane as u32,
-            src0: (st.ic0 * plane) as u32,
-        };
-        let texels = Self::plain_texels(g, st);
-        Launch::new("stage_rows.wgsl", "main", &params)
-            .bind(Bind::Input {
-                input: 0,
-                part: st.part,
-            })
-            .bind(Bind::Scratch {
-                texels,
-                write: true,
-            })
-            .threads(texels)
+        stage_rows(0, st.part, [st.ics, plane, plane, st.ic0 * plane]).0
     }
 
     /// conv_stage.wgsl: the input channels of step `st` at the positions `range`
