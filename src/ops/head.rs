@@ -85,7 +85,8 @@ struct Params {
 }
 
 /// The most floats of F_fused the head stages in the scratch texture at once
-/// ([`STAGE_TEXELS`], 12 MiB): `full`'s 128 x 128 x 128 x 16 go in x-slabs of 11 slices.
+/// ([`STAGE_TEXELS`], 12 MiB): `full`'s 128 x 128 x 128 x 16 go in 14 x-slabs of at most
+/// 12 slices.
 pub const STAGE_FLOATS: usize = 4 * STAGE_TEXELS;
 
 /// Runs of whole blocks along x, each with the x-slices of F (`n` of them) its

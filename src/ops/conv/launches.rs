@@ -95,11 +95,6 @@ struct StageParams {
     ns: u32,
 }
 
-/// The most scratch texels a conv stages at once: [`crate::ops::launch::STAGE_TEXELS`];
-/// larger inputs are staged and multiplied in ranges of positions (1x1) or chunks of
-/// input channels (any other window).
-pub use crate::ops::launch::STAGE_TEXELS;
-
 /// The uniform of pointwise.wgsl.
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]

@@ -38,7 +38,7 @@ use super::{op_err, OpError};
 use crate::tensor::{DType, HostTensor};
 use schedule::{Kernel, TILE_OC};
 
-pub mod launches;
+mod launches;
 pub mod schedule;
 pub mod winograd_gpu;
 
@@ -67,8 +67,9 @@ pub struct Conv {
     pub winograd_min_channels: usize,
     /// Winograd-transformed weights, made on first use (by either backend).
     pub winograd_weights: super::winograd::WeightCache,
-    /// The most scratch texels a 1x1 conv on subgroups stages at once
-    /// ([`launches::STAGE_TEXELS`]; tests make it small to cut positions into ranges).
+    /// The most scratch texels a conv on subgroups stages at once
+    /// ([`crate::ops::launch::STAGE_TEXELS`]; tests make it small, to cut a 1x1 conv's
+    /// positions into ranges and another window's input channels into chunks).
     pub stage_texels: usize,
 }
 
@@ -115,7 +116,7 @@ impl Conv {
             winograd_block_bytes: winograd_gpu::block_bytes_from_env(),
             winograd_min_channels: winograd_gpu::MIN_CHANNELS,
             winograd_weights: Default::default(),
-            stage_texels: launches::STAGE_TEXELS,
+            stage_texels: super::launch::STAGE_TEXELS,
         }
     }
     /// Stores the output as `dtype` (f32 or f16).
@@ -147,7 +148,7 @@ impl Conv {
         self
     }
 
-    /// Stages at most `texels` scratch texels at once (a 1x1 conv on subgroups).
+    /// Stages at most `texels` scratch texels at once (on subgroups).
     pub fn stage_texels(mut self, texels: usize) -> Self {
         self.stage_texels = texels.max(1);
         self
@@ -228,9 +229,9 @@ impl Conv {
     }
 
     /// The f32 scratch outputs on input shape `x`: M of the GPU Winograd path
-    /// ([`winograd_gpu::Plan`]; its V is in the executor's scratch texture); else, for an f16 output, the partial sums of one block
-    /// of 16 channels when its weights overflow the tiled kernel's uniform array
-    /// (input-channel chunks), or one word.
+    /// ([`winograd_gpu::Plan`]; its V is in the executor's scratch texture); else, for
+    /// an f16 output, the partial sums of one block of 16 channels when its weights
+    /// overflow the tiled kernel's uniform array (input-channel chunks), or one word.
     pub fn scratch_shapes(&self, x: &[usize]) -> Vec<Vec<usize>> {
         if let Some(plan) = self.gpu_winograd(x) {
             let g = self.geom(x).expect("a plan has a geometry");
