@@ -102,11 +102,21 @@ fn executors_sharing_buffers_give_the_bytes_of_separate_ones() {
         a.memory_plan().planned_bytes(),
         b.memory_plan().planned_bytes(),
     );
-    println!("shared {} bytes against {pa} + {pb}", a.arena_bytes());
+    // The arena's buffers, less the scratch texture both graphs' convs share.
+    let buffers = |e: &GpuExecutor| e.arena_bytes() - e.scratch_bytes();
+    println!(
+        "shared {} bytes (and a {}-byte scratch texture) against {pa} + {pb}",
+        buffers(&a),
+        a.scratch_bytes()
+    );
     assert_eq!(a.arena_bytes(), b.arena_bytes());
-    assert!(a.arena_bytes() >= pa.max(pb));
-    assert!(a.arena_bytes() < pa + pb);
-    assert_eq!(alone_a.arena_bytes(), pa);
+    assert_eq!(
+        a.scratch_bytes(),
+        alone_a.scratch_bytes().max(alone_b.scratch_bytes())
+    );
+    assert!(buffers(&a) >= pa.max(pb));
+    assert!(buffers(&a) < pa + pb);
+    assert_eq!(buffers(&alone_a), pa);
 }
 
 #[test]
@@ -234,10 +244,11 @@ fn split_conv_matmul_linear_under_a_lowered_binding_limit() {
         random_tensor(&[12, 9, 8, 7], 7),
         random_tensor(&[10, 9, 8, 7], 8),
     ];
-    // 2 input parts x 2 output parts (10 channels x 2 KiB = 20 KiB).
+    // 2 input parts x 2 output parts (10 channels x 2 KiB = 20 KiB), each input part
+    // staged in the scratch texture before its products.
     assert_eq!(
         common::dispatches(&small, Op::new(conv.clone()), &conv_inputs),
-        4
+        8
     );
     let (got, want) = run_both_on(&small, Op::new(conv.clone()), &conv_inputs);
     assert_close("split conv3d + residual", &got, &want, 1e-5, 1e-5);

@@ -267,6 +267,11 @@ impl GpuExecutor {
         self.arena.bytes()
     }
 
+    /// Bytes of the scratch texture (`Bind::Scratch`), part of [`GpuExecutor::arena_bytes`].
+    pub fn scratch_bytes(&self) -> u64 {
+        self.arena.scratch.as_ref().map_or(0, |s| s.bytes())
+    }
+
     /// Whether `other` runs in the same activation buffers ([`GpuExecutor::new_sharing`]).
     pub fn shares_buffers_with(&self, other: &GpuExecutor) -> bool {
         Arc::ptr_eq(&self.arena, &other.arena)
