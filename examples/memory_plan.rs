@@ -144,15 +144,6 @@ fn const_bytes(
         .sum();
     per.push((graph_consts, "(graph constants)".into()));
     per.sort_by_key(|p| std::cmp::Reverse(p.0));
-    let texels = steps
-        .iter()
-        .flat_map(|st| &st.launches)
-        .flat_map(|r| &r.launch.binds)
-        .filter_map(|b| match b {
-            Bind::Scratch { texels, .. } => Some(*texels),
-            _ => None,
-        })
-        .max()
-        .unwrap_or(0);
+    let texels = dispatch::scratch_texels(&steps).unwrap_or(0);
     (per, texels)
 }

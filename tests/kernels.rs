@@ -415,13 +415,7 @@ fn staged_pointwise_conv_in_ranges_of_positions() {
                     "{label}: {n} dispatches for {ranges} ranges"
                 );
             }
-            if dtype == DType::F16 {
-                let (got, want) = common::run_both_on(common::ctx(), Op::new(conv), &ins);
-                let f32_of = |t: &sphere::HostTensor| sphere::ops::cast::cast_cpu(t, DType::F32);
-                common::assert_close(&label, &f32_of(&got), &f32_of(&want), 1e-2, 1e-2);
-            } else {
-                common::check(&label, Op::new(conv), &ins);
-            }
+            common::check_any_dtype(&label, Op::new(conv), &ins);
         }
     }
 }
@@ -475,14 +469,7 @@ fn staged_windowed_convs_in_channel_chunks() {
                 n >= launches,
                 "{label}: {n} dispatches, {launches} expected"
             );
-            if dtype == DType::F16 {
-                let (got, want) =
-                    common::run_both_on(common::ctx(), Op::new(conv), std::slice::from_ref(&x));
-                let f32_of = |t: &sphere::HostTensor| sphere::ops::cast::cast_cpu(t, DType::F32);
-                common::assert_close(&label, &f32_of(&got), &f32_of(&want), 1e-2, 1e-2);
-            } else {
-                common::check(&label, Op::new(conv), std::slice::from_ref(&x));
-            }
+            common::check_any_dtype(&label, Op::new(conv), std::slice::from_ref(&x));
         }
     }
 }

@@ -48,6 +48,20 @@ pub struct NodeLaunches {
     pub flops: u64,
 }
 
+/// The most scratch-texture texels any of `nodes`' launches uses (`Bind::Scratch`), or
+/// `None` if none binds it: what the executor's scratch texture must hold.
+pub fn scratch_texels<'a>(nodes: impl IntoIterator<Item = &'a NodeLaunches>) -> Option<u64> {
+    nodes
+        .into_iter()
+        .flat_map(|nl| &nl.launches)
+        .flat_map(|r| &r.launch.binds)
+        .filter_map(|b| match b {
+            Bind::Scratch { texels, .. } => Some(*texels),
+            _ => None,
+        })
+        .max()
+}
+
 /// The workgroup grid of a launch of `threads` threads: up to `max_dim` workgroups
 /// along x, the rest in rows along y (shaders/common.wgsl `thread_id` undoes it);
 /// `None` for a launch with no threads, an error past `max_dim` rows.

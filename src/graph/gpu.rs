@@ -15,7 +15,7 @@ use super::profile::{pass_seconds, GpuTimer, NodeTime, Profile};
 use super::storage::{self, part_of};
 use super::{Graph, GraphError, ValueId};
 use crate::gpu::{GpuContext, GpuError};
-use crate::ops::launch::{Bind, TensorDesc};
+use crate::ops::launch::TensorDesc;
 use crate::ops::OpError;
 use crate::tensor::HostTensor;
 
@@ -93,16 +93,7 @@ impl GpuExecutor {
             })
             .collect::<Result<Vec<_>, _>>()?;
         // One scratch texture for the largest use any launch makes of it.
-        let texels = resolved
-            .iter()
-            .flatten()
-            .flat_map(|nl| &nl.launches)
-            .flat_map(|r| &r.launch.binds)
-            .filter_map(|b| match b {
-                Bind::Scratch { texels, .. } => Some(*texels),
-                _ => None,
-            })
-            .max();
+        let texels = dispatch::scratch_texels(resolved.iter().flatten());
         // Refuse what the device cannot hold before allocating anything.
         let mut wanted = shared.bytes.clone();
         wanted.extend(texels.map(|t| t * 16));

@@ -112,6 +112,18 @@ pub fn check(label: &str, op: Op, inputs: &[HostTensor]) -> f32 {
     assert_close(label, &got, &want, 1e-5, 1e-5)
 }
 
+/// [`check`] for an op whose output may be f16 storage: both sides widened to f32,
+/// within 1e-2 (f16 rounding) when it is f16, else the default tolerance.
+pub fn check_any_dtype(label: &str, op: Op, inputs: &[HostTensor]) -> f32 {
+    let (got, want) = run_both_on(ctx(), op, inputs);
+    if got.dtype() == sphere::DType::F16 {
+        let f32_of = |t: &HostTensor| sphere::ops::cast::cast_cpu(t, sphere::DType::F32);
+        assert_close(label, &f32_of(&got), &f32_of(&want), 1e-2, 1e-2)
+    } else {
+        assert_close(label, &got, &want, 1e-5, 1e-5)
+    }
+}
+
 /// Dispatches one run of a one-node graph of `op` records on `ctx`.
 pub fn dispatches(ctx: &Arc<GpuContext>, op: Op, inputs: &[HostTensor]) -> usize {
     let (g, _) = one_node_graph(op, inputs, 1);

@@ -282,21 +282,18 @@ impl Conv {
         // window: its input channels as they lie, in chunks the texture holds.
         let tex = entry == "main_k1" && staging();
         let max_chunk = self.plain_chunk(g, partial).filter(|_| entry != "main_k1");
-        let steps_of = |n_blocks| {
-            tiled_steps(
-                n_blocks,
-                &x.parts,
-                g.taps(),
-                partial,
-                max_chunk.unwrap_or(usize::MAX),
-            )
-        };
-        let chunked = x.parts.len() > 1
-            || y.parts.iter().any(|o| {
-                steps_of(o.len().div_ceil(TILE_OC))
-                    .iter()
-                    .any(|st| !(st.first && st.last))
-            });
+        // The launches' steps, per output part.
+        let part_steps: Vec<Vec<TiledStep>> = y
+            .parts
+            .iter()
+            .map(|o| {
+                let n_blocks = o.len().div_ceil(TILE_OC);
+                let max = max_chunk.unwrap_or(usize::MAX);
+                tiled_steps(n_blocks, &x.parts, g.taps(), partial, max)
+            })
+            .collect();
+        let chunked =
+            x.parts.len() > 1 || part_steps.iter().flatten().any(|st| !(st.first && st.last));
         if let Some(d) = scratch_desc.filter(|_| chunked) {
             let outputs: usize = y.shape[1..].iter().product();
             if !d.is_single() || d.numel() < TILE_OC * outputs {
@@ -310,10 +307,9 @@ impl Conv {
         // 1x1: in ranges of positions that fit `stage_texels` for the largest
         // input-channel chunk.
         let ranges: Vec<Range<usize>> = if tex {
-            let max_ics = y
-                .parts
+            let max_ics = part_steps
                 .iter()
-                .flat_map(|o| steps_of(o.len().div_ceil(TILE_OC)))
+                .flatten()
                 .map(|st| st.ics)
                 .max()
                 .unwrap_or(1);
@@ -326,10 +322,8 @@ impl Conv {
             std::iter::once(0..positions).collect()
         };
         let mut out = Vec::new();
-        for (po, ocs) in y.parts.iter().enumerate() {
+        for ((po, ocs), steps) in y.parts.iter().enumerate().zip(&part_steps) {
             let bias = self.bias_bind(ocs.clone());
-            let n_blocks = ocs.len().div_ceil(TILE_OC);
-            let steps = steps_of(n_blocks);
             // Each step's weights, packed once: the ranges of positions share them.
             let weights: Vec<Bind> = steps
                 .iter()
@@ -375,10 +369,10 @@ impl Conv {
 
     /// Input channels a launch stages as they lie in memory (the tiled kernels but
     /// `main_k1`): as many planes as `stage_texels` holds; `None` when staging is off
-    /// or not one plane fits. With f16 partial sums (`partial`) only where that adds no chunks: each chunk of
-    /// each block is a launch with its own 64 KiB weight array, and an f16 conv's
-    /// blocks cannot share a launch (one block's partial sums at a time), which took
-    /// `full` in f16 over its 256 MiB.
+    /// or not one plane fits. With f16 partial sums (`partial`) only where that adds no
+    /// chunks: each chunk of each block is a launch with its own 64 KiB weight array,
+    /// and an f16 conv's blocks cannot share a launch (one block's partial sums at a
+    /// time), which took `full` in f16 over its 256 MiB.
     pub(super) fn plain_chunk(&self, g: &Geom, partial: bool) -> Option<usize> {
         let plane: usize = g.i.iter().product();
         let n = self.stage_texels.saturating_mul(4) / plane.max(1);
