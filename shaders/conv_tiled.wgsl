@@ -63,6 +63,10 @@ override TEX: bool = false;
 // by stage_rows.wgsl as they lie in memory, 4 floats a texel, read by texel fetches
 // (x_scalar, x_vec) instead of storage loads.
 override TEX_PLAIN: bool = false;
+// The window entries with TEX_TAPS: the launch's input channels staged by
+// conv_stage.wgsl's main_taps, one texel a (input row, kernel tap, column block of 4
+// outputs) holding the 4 inputs that tap reads (tap_x): one fetch a tap.
+override TEX_TAPS: bool = false;
 
 fn x_scalar(i: u32) -> f32 {
     if (TEX_PLAIN) { return textureLoad(xt, scratch_at(i >> 2u), 0)[i & 3u]; }
@@ -112,10 +116,19 @@ fn position(t: u32) -> Pos {
 fn input_row(ci: u32, iz: i32, iy: i32) -> vec2<u32> {
     let inside = iz >= 0 && iz < i32(params.g.id) && iy >= 0 && iy < i32(params.g.ih);
     // The staged channels start at the texture's first texel.
-    let c0 = select(params.ic0, 0u, TEX_PLAIN);
-    let row = (((c0 + ci) * params.g.id + u32(clamp(iz, 0, i32(params.g.id) - 1))) * params.g.ih
-               + u32(clamp(iy, 0, i32(params.g.ih) - 1))) * params.g.iw;
+    let c0 = select(params.ic0, 0u, TEX_PLAIN || TEX_TAPS);
+    let r = ((c0 + ci) * params.g.id + u32(clamp(iz, 0, i32(params.g.id) - 1))) * params.g.ih
+            + u32(clamp(iy, 0, i32(params.g.ih) - 1));
+    // TEX_TAPS: the row's first texel (tap_x adds the tap and the column block).
+    let row = select(r * params.g.iw, r * params.g.kw * ((params.g.ow + 3u) / 4u), TEX_TAPS);
     return vec2<u32>(row, u32(inside));
+}
+
+// TEX_TAPS: the 4 inputs kernel tap c of the thread's outputs reads from `row`
+// (input_row), 0 on a padding row.
+fn tap_x(row: vec2<u32>, c: u32, p: Pos) -> vec4<f32> {
+    let at = row.x + c * ((params.g.ow + 3u) / 4u) + p.x0 / 4u;
+    return select(vec4<f32>(0.0), textureLoad(xt, scratch_at(at), 0), row.y != 0u);
 }
 
 // x[row + i] for i in [0, iw), else 0.
@@ -165,35 +178,33 @@ fn block_bias(p: Pos, lane: u32) -> vec2<f32> {
     return vec2<f32>(bias[min(p.oc0 + (lane & 7u), last)], bias[min(p.oc0 + 8u + (lane & 7u), last)]);
 }
 
+// The block's 16 biases: two loads a lane, broadcast from lanes 0..7 (the lane index of
+// a broadcast must be a constant).
+fn broadcast_bias(p: Pos, lane: u32) -> array<f32, 16> {
+    let bv = block_bias(p, lane);
+    let bl = bv.x;
+    let bh = bv.y;
+    return array<f32, 16>(subgroupBroadcast(bl, 0u), subgroupBroadcast(bl, 1u),
+        subgroupBroadcast(bl, 2u), subgroupBroadcast(bl, 3u), subgroupBroadcast(bl, 4u),
+        subgroupBroadcast(bl, 5u), subgroupBroadcast(bl, 6u), subgroupBroadcast(bl, 7u),
+        subgroupBroadcast(bh, 0u), subgroupBroadcast(bh, 1u), subgroupBroadcast(bh, 2u),
+        subgroupBroadcast(bh, 3u), subgroupBroadcast(bh, 4u), subgroupBroadcast(bh, 5u),
+        subgroupBroadcast(bh, 6u), subgroupBroadcast(bh, 7u));
+}
+
 // Output channel p.oc0 + o of an OUT4 thread: one vec4 load and store each.
 fn out4(p: Pos, o: u32, acc: vec4<f32>, b: f32) {
     let oc = p.oc0 + o;
     if (oc >= params.g.oc) { return; }
     let plane = params.g.od * params.g.oh * params.g.ow;
-    let idx = (oc * plane + (p.oz * params.g.oh + p.oy) * params.g.ow + p.x0) / 4u;
-    var v = acc;
-    if (params.accumulate != 0u) { v += vec4<f32>(y4[idx]); }
-    if (params.epilogue != 0u) {
-        v += b;
-        if (params.residual != 0u) { v += vec4<f32>(res4[idx]); }
-        if (params.relu != 0u) { v = max(v, vec4<f32>(0.0)); }
-    }
-    y4[idx] = vec4<Y4T>(v);
+    out4_at((oc * plane + (p.oz * params.g.oh + p.oy) * params.g.ow + p.x0) / 4u, acc, b);
 }
 
 // store() for OUT4: vec4 loads and stores; each lane loads two biases and the block's
 // 16 are broadcast from lanes 0..7, instead of 16 loads a thread (on llvmpipe each
 // storage access is a loop over the lanes). Every lane calls it.
 fn store_aligned(p: Pos, acc: Acc, lane: u32) {
-    let bv = block_bias(p, lane);
-    let bl = bv.x;
-    let bh = bv.y;
-    let b = array<f32, 16>(subgroupBroadcast(bl, 0u), subgroupBroadcast(bl, 1u),
-        subgroupBroadcast(bl, 2u), subgroupBroadcast(bl, 3u), subgroupBroadcast(bl, 4u),
-        subgroupBroadcast(bl, 5u), subgroupBroadcast(bl, 6u), subgroupBroadcast(bl, 7u),
-        subgroupBroadcast(bh, 0u), subgroupBroadcast(bh, 1u), subgroupBroadcast(bh, 2u),
-        subgroupBroadcast(bh, 3u), subgroupBroadcast(bh, 4u), subgroupBroadcast(bh, 5u),
-        subgroupBroadcast(bh, 6u), subgroupBroadcast(bh, 7u));
+    let b = broadcast_bias(p, lane);
     if (!p.live) { return; }
     out4(p, 0u, acc.a0, b[0]); out4(p, 1u, acc.a1, b[1]); out4(p, 2u, acc.a2, b[2]);
     out4(p, 3u, acc.a3, b[3]); out4(p, 4u, acc.a4, b[4]); out4(p, 5u, acc.a5, b[5]);
@@ -201,6 +212,117 @@ fn store_aligned(p: Pos, acc: Acc, lane: u32) {
     out4(p, 9u, acc.a9, b[9]); out4(p, 10u, acc.a10, b[10]); out4(p, 11u, acc.a11, b[11]);
     out4(p, 12u, acc.a12, b[12]); out4(p, 13u, acc.a13, b[13]); out4(p, 14u, acc.a14, b[14]);
     out4(p, 15u, acc.a15, b[15]);
+}
+
+// main_k1 on flattened positions of an odd count (SHIFT4): a channel's row starts
+// r = (oc * positions) % 4 floats into a vec4 of y4, so a thread's 4 outputs straddle
+// two vec4s. Each thread stores the vec4 that starts inside its 4 outputs: its last r
+// values and the first 4 - r of the next thread's (a subgroup shuffle), one vec4 store
+// instead of 4 scalar ones (each a loop over the lanes on llvmpipe). Values whose vec4
+// has no owner in the subgroup (the first lane's first 4 - r, the last lane's last r,
+// the row's end) are stored singly. The neighbour is checked by its thread index,
+// which the shuffle brings along: nothing assumes how lanes map to threads. Every lane
+// calls it; only for a launch that does not step through the f32 scratch `part`.
+override SHIFT4: bool = false;
+
+// Element e of channel row oc's epilogue with value v, through y4 / res4 one float.
+fn out1(e: u32, v_in: f32, b: f32) {
+    var v = v_in;
+    if (params.accumulate != 0u) { v += f32(y4[e / 4u][e % 4u]); }
+    if (params.epilogue != 0u) {
+        v += b;
+        if (params.residual != 0u) { v += f32(res4[e / 4u][e % 4u]); }
+        if (params.relu != 0u) { v = max(v, 0.0); }
+    }
+    y4[e / 4u][e % 4u] = Y4T(v);
+}
+
+// The epilogue of the 4 values of vec4 q of y4.
+fn out4_at(q: u32, acc: vec4<f32>, b: f32) {
+    var v = acc;
+    if (params.accumulate != 0u) { v += vec4<f32>(y4[q]); }
+    if (params.epilogue != 0u) {
+        v += b;
+        if (params.residual != 0u) { v += vec4<f32>(res4[q]); }
+        if (params.relu != 0u) { v = max(v, vec4<f32>(0.0)); }
+    }
+    y4[q] = vec4<Y4T>(v);
+}
+
+fn store_shifted(p: Pos, acc: Acc, lane: u32, size: u32, t: u32) {
+    let b = broadcast_bias(p, lane);
+    let n0 = subgroupShuffleDown(acc.a0, 1u);
+    let n1 = subgroupShuffleDown(acc.a1, 1u);
+    let n2 = subgroupShuffleDown(acc.a2, 1u);
+    let n3 = subgroupShuffleDown(acc.a3, 1u);
+    let n4 = subgroupShuffleDown(acc.a4, 1u);
+    let n5 = subgroupShuffleDown(acc.a5, 1u);
+    let n6 = subgroupShuffleDown(acc.a6, 1u);
+    let n7 = subgroupShuffleDown(acc.a7, 1u);
+    let n8 = subgroupShuffleDown(acc.a8, 1u);
+    let n9 = subgroupShuffleDown(acc.a9, 1u);
+    let n10 = subgroupShuffleDown(acc.a10, 1u);
+    let n11 = subgroupShuffleDown(acc.a11, 1u);
+    let n12 = subgroupShuffleDown(acc.a12, 1u);
+    let n13 = subgroupShuffleDown(acc.a13, 1u);
+    let n14 = subgroupShuffleDown(acc.a14, 1u);
+    let n15 = subgroupShuffleDown(acc.a15, 1u);
+    // The neighbours are the threads t - 1 and t + 1 of this block, and live.
+    let blk = t / params.per_block;
+    let next_t = subgroupShuffleDown(t, 1u);
+    let prev_t = subgroupShuffleUp(t, 1u);
+    let next_live = subgroupShuffleDown(u32(p.live), 1u) != 0u;
+    let nb = vec2<bool>(lane + 1u < size && next_t == t + 1u && next_t / params.per_block == blk
+                        && next_live,
+                        lane > 0u && prev_t + 1u == t && prev_t / params.per_block == blk);
+    if (!p.live) { return; }
+    shift_row(p, 0u, acc.a0, n0, b[0], nb); shift_row(p, 1u, acc.a1, n1, b[1], nb);
+    shift_row(p, 2u, acc.a2, n2, b[2], nb); shift_row(p, 3u, acc.a3, n3, b[3], nb);
+    shift_row(p, 4u, acc.a4, n4, b[4], nb); shift_row(p, 5u, acc.a5, n5, b[5], nb);
+    shift_row(p, 6u, acc.a6, n6, b[6], nb); shift_row(p, 7u, acc.a7, n7, b[7], nb);
+    shift_row(p, 8u, acc.a8, n8, b[8], nb); shift_row(p, 9u, acc.a9, n9, b[9], nb);
+    shift_row(p, 10u, acc.a10, n10, b[10], nb); shift_row(p, 11u, acc.a11, n11, b[11], nb);
+    shift_row(p, 12u, acc.a12, n12, b[12], nb); shift_row(p, 13u, acc.a13, n13, b[13], nb);
+    shift_row(p, 14u, acc.a14, n14, b[14], nb); shift_row(p, 15u, acc.a15, n15, b[15], nb);
+}
+
+// store_shifted() for channel p.oc0 + o: this thread's values m, the next thread's nx;
+// nb: (the next thread is this block's t + 1 and live, the previous is its t - 1).
+fn shift_row(p: Pos, o: u32, m: vec4<f32>, nx: vec4<f32>, b: f32, nb: vec2<bool>) {
+    let oc = p.oc0 + o;
+    if (oc >= params.g.oc) { return; }
+    let n = params.g.ow;
+    let x0 = p.x0;
+    let base = oc * n;
+    let r = base % 4u;
+    if (r == 0u) {
+        if (x0 + 4u <= n) {
+            out4_at((base + x0) / 4u, m, b);
+        } else {
+            for (var j = 0u; j < n - x0; j++) { out1(base + x0 + j, m[j], b); }
+        }
+        return;
+    }
+    // The next thread's first 4 - r values complete the vec4 from x0 + 4 - r when they
+    // are all in the row; else each of this thread's last r values goes alone.
+    let s = 4u - r;
+    if (nb.x && x0 + 4u + s <= n) {
+        var v = vec4<f32>(m.yzw, nx.x);
+        if (r == 2u) { v = vec4<f32>(m.zw, nx.xy); }
+        if (r == 1u) { v = vec4<f32>(m.w, nx.xyz); }
+        out4_at((base + x0 + s) / 4u, v, b);
+    } else {
+        for (var j = s; j < 4u; j++) {
+            if (x0 + j < n) { out1(base + x0 + j, m[j], b); }
+        }
+    }
+    // This thread's first 4 - r values: the previous thread stored them unless it had
+    // none to pair them with (these are not all in the row) or is not in the subgroup.
+    if (!nb.y || x0 + s > n) {
+        for (var j = 0u; j < s; j++) {
+            if (x0 + j < n) { out1(base + x0 + j, m[j], b); }
+        }
+    }
 }
 
 // store_aligned() with OUT4, else store(). Every lane calls it.
@@ -225,7 +347,12 @@ fn main(th: Thread, @builtin(subgroup_invocation_id) lane: u32) {
                 let wrow = ((ci * params.g.kd + a) * params.g.kh + b) * params.g.kw;
                 for (var c = 0u; c < params.g.kw; c++) {
                     let ix = ix0 + i32(c);
-                    let xv = vec4<f32>(x_at(row, ix.x), x_at(row, ix.y), x_at(row, ix.z), x_at(row, ix.w));
+                    var xv: vec4<f32>;
+                    if (TEX_TAPS) {
+                        xv = tap_x(row, c, p);
+                    } else {
+                        xv = vec4<f32>(x_at(row, ix.x), x_at(row, ix.y), x_at(row, ix.z), x_at(row, ix.w));
+                    }
                     let wv = weights(p.wbase + wrow + c, lane);
                     acc = tap(acc, xv, wv.x, wv.y);
                 }
@@ -251,6 +378,15 @@ fn main_k3s1(th: Thread, @builtin(subgroup_invocation_id) lane: u32) {
             for (var b = 0u; b < params.g.kh; b++) {
                 let row = input_row(ci, iz, i32(p.oy * params.g.sh + b) - i32(params.g.ph));
                 let wrow = ((ci * params.g.kd + a) * params.g.kh + b) * 3u;
+                let w0 = weights(p.wbase + wrow, lane);
+                let w1 = weights(p.wbase + wrow + 1u, lane);
+                let w2 = weights(p.wbase + wrow + 2u, lane);
+                if (TEX_TAPS) {
+                    acc = tap(acc, tap_x(row, 0u, p), w0.x, w0.y);
+                    acc = tap(acc, tap_x(row, 1u, p), w1.x, w1.y);
+                    acc = tap(acc, tap_x(row, 2u, p), w2.x, w2.y);
+                    continue;
+                }
                 var xa: vec4<f32>;
                 var xb: vec2<f32>;
                 if (ALIGNED) {
@@ -262,9 +398,6 @@ fn main_k3s1(th: Thread, @builtin(subgroup_invocation_id) lane: u32) {
                     xa = vec4<f32>(x_at(row, i0), x_at(row, i0 + 1), x_at(row, i0 + 2), x_at(row, i0 + 3));
                     xb = vec2<f32>(x_at(row, i0 + 4), x_at(row, i0 + 5));
                 }
-                let w0 = weights(p.wbase + wrow, lane);
-                let w1 = weights(p.wbase + wrow + 1u, lane);
-                let w2 = weights(p.wbase + wrow + 2u, lane);
                 acc = tap(acc, xa, w0.x, w0.y);
                 acc = tap(acc, vec4<f32>(xa.yzw, xb.x), w1.x, w1.y);
                 acc = tap(acc, vec4<f32>(xa.zw, xb), w2.x, w2.y);
@@ -291,6 +424,14 @@ fn main_k3s2(th: Thread, @builtin(subgroup_invocation_id) lane: u32) {
             for (var b = 0u; b < params.g.kh; b++) {
                 let row = input_row(ci, iz, i32(p.oy * params.g.sh + b) - i32(params.g.ph));
                 let wrow = ((ci * params.g.kd + a) * params.g.kh + b) * 3u;
+                let w0 = weights(p.wbase + wrow, lane);
+                let w1 = weights(p.wbase + wrow + 1u, lane);
+                let w2 = weights(p.wbase + wrow + 2u, lane);
+                if (TEX_TAPS) {
+                    acc = tap(tap(tap(acc, tap_x(row, 0u, p), w0.x, w0.y), tap_x(row, 1u, p), w1.x,
+                                  w1.y), tap_x(row, 2u, p), w2.x, w2.y);
+                    continue;
+                }
                 // Inputs i0 .. i0 + 8: first (i0), lo (i0 + 1 .. i0 + 4), hi (i0 + 5 .. i0 + 8).
                 let first = x_at(row, i0);
                 var lo: vec4<f32>;
@@ -304,9 +445,6 @@ fn main_k3s2(th: Thread, @builtin(subgroup_invocation_id) lane: u32) {
                     lo = vec4<f32>(x_at(row, i0 + 1), x_at(row, i0 + 2), x_at(row, i0 + 3), x_at(row, i0 + 4));
                     hi = vec4<f32>(x_at(row, i0 + 5), x_at(row, i0 + 6), x_at(row, i0 + 7), x_at(row, i0 + 8));
                 }
-                let w0 = weights(p.wbase + wrow, lane);
-                let w1 = weights(p.wbase + wrow + 1u, lane);
-                let w2 = weights(p.wbase + wrow + 2u, lane);
                 acc = tap(tap(tap(acc, vec4<f32>(first, lo.y, lo.w, hi.y), w0.x, w0.y),
                               vec4<f32>(lo.x, lo.z, hi.x, hi.z), w1.x, w1.y),
                           vec4<f32>(lo.y, lo.w, hi.y, hi.w), w2.x, w2.y);
@@ -332,11 +470,6 @@ fn main_k7s2(th: Thread, @builtin(subgroup_invocation_id) lane: u32) {
             for (var b = 0u; b < params.g.kh; b++) {
                 let row = input_row(ci, iz, i32(p.oy * params.g.sh + b) - i32(params.g.ph));
                 let wr = p.wbase + ((ci * params.g.kd + a) * params.g.kh + b) * 7u;
-                // Inputs i0 .. i0 + 12.
-                let v0 = vec4<f32>(x_at(row, i0), x_at(row, i0 + 1), x_at(row, i0 + 2), x_at(row, i0 + 3));
-                let v1 = vec4<f32>(x_at(row, i0 + 4), x_at(row, i0 + 5), x_at(row, i0 + 6), x_at(row, i0 + 7));
-                let v2 = vec4<f32>(x_at(row, i0 + 8), x_at(row, i0 + 9), x_at(row, i0 + 10), x_at(row, i0 + 11));
-                let v3 = x_at(row, i0 + 12);
                 let w0 = weights(wr, lane);
                 let w1 = weights(wr + 1u, lane);
                 let w2 = weights(wr + 2u, lane);
@@ -344,6 +477,21 @@ fn main_k7s2(th: Thread, @builtin(subgroup_invocation_id) lane: u32) {
                 let w4 = weights(wr + 4u, lane);
                 let w5 = weights(wr + 5u, lane);
                 let w6 = weights(wr + 6u, lane);
+                if (TEX_TAPS) {
+                    var u = tap(acc, tap_x(row, 0u, p), w0.x, w0.y);
+                    u = tap(u, tap_x(row, 1u, p), w1.x, w1.y);
+                    u = tap(u, tap_x(row, 2u, p), w2.x, w2.y);
+                    u = tap(u, tap_x(row, 3u, p), w3.x, w3.y);
+                    u = tap(u, tap_x(row, 4u, p), w4.x, w4.y);
+                    u = tap(u, tap_x(row, 5u, p), w5.x, w5.y);
+                    acc = tap(u, tap_x(row, 6u, p), w6.x, w6.y);
+                    continue;
+                }
+                // Inputs i0 .. i0 + 12.
+                let v0 = vec4<f32>(x_at(row, i0), x_at(row, i0 + 1), x_at(row, i0 + 2), x_at(row, i0 + 3));
+                let v1 = vec4<f32>(x_at(row, i0 + 4), x_at(row, i0 + 5), x_at(row, i0 + 6), x_at(row, i0 + 7));
+                let v2 = vec4<f32>(x_at(row, i0 + 8), x_at(row, i0 + 9), x_at(row, i0 + 10), x_at(row, i0 + 11));
+                let v3 = x_at(row, i0 + 12);
                 // Tap c reads inputs c, c + 2, c + 4, c + 6.
                 var u = tap(acc, vec4<f32>(v0.x, v0.z, v1.x, v1.z), w0.x, w0.y);
                 u = tap(u, vec4<f32>(v0.y, v0.w, v1.y, v1.w), w1.x, w1.y);
@@ -362,7 +510,8 @@ fn main_k7s2(th: Thread, @builtin(subgroup_invocation_id) lane: u32) {
 // into the last one (od = oh = 1). 4 outputs along the last axis per thread, one
 // aligned vec4 of input when ALIGNED (stride 1, positions a multiple of 4).
 @compute @workgroup_size(WG)
-fn main_k1(th: Thread, @builtin(subgroup_invocation_id) lane: u32) {
+fn main_k1(th: Thread, @builtin(subgroup_invocation_id) lane: u32,
+           @builtin(subgroup_size) size: u32) {
     let t = thread_id(th);
     // Whole workgroups past the last block leave (uniform over the workgroup).
     if (t >= params.blocks * params.per_block) { return; }
@@ -391,7 +540,7 @@ fn main_k1(th: Thread, @builtin(subgroup_invocation_id) lane: u32) {
         let wv = weights(p.wbase + ci, lane);
         acc = tap(acc, k1_input(ci, plane, offset, p, i0, sw), wv.x, wv.y);
     }
-    store_any(p, acc, lane);
+    if (SHIFT4) { store_shifted(p, acc, lane, size, t); } else { store_any(p, acc, lane); }
 }
 
 // main_k1's 4 inputs of channel ci.

@@ -369,6 +369,9 @@ fn staged_pointwise_conv_in_ranges_of_positions() {
         (8, 33, vec![9, 13], 2, false),
         (5, 17, vec![5, 7, 11], 2, true),
         (64, 16, vec![3, 5, 7], 1, false),
+        // Over the uniform array's 1024 channels: two chunks, the second adding onto
+        // the output (63 positions: each channel's row starts elsewhere in a vec4).
+        (1100, 20, vec![7, 9], 1, true),
     ] {
         let mut wshape = vec![oc, ic];
         wshape.extend(std::iter::repeat_n(1, dims.len()));
@@ -420,12 +423,14 @@ fn staged_pointwise_conv_in_ranges_of_positions() {
     }
 }
 
-/// The windowed convolutions on subgroups stage their input planes in the scratch
-/// texture (stage_rows.wgsl, conv_tiled `TEX_PLAIN`): every entry point (width 3
-/// stride 1 on aligned and unaligned rows, width 3 stride 2 aligned and not, the
-/// width-7 stem, any other window) with the planes in chunks of 2 or 3 channels (the
-/// last one shorter) in f32, in one chunk for an f16 output (whose partial sums may not
-/// take more chunks than the weights do), against the CPU reference.
+/// The windowed convolutions on subgroups stage their input in the scratch texture:
+/// the planes as they lie where rows are read as aligned vec4s (stage_rows.wgsl,
+/// conv_tiled `TEX_PLAIN`), else by (row, kernel tap, 4 outputs) (conv_stage.wgsl
+/// `main_taps`, `TEX_TAPS`). Every entry point (width 3 stride 1 on aligned and
+/// unaligned rows, width 3 stride 2 aligned and not, the width-7 stem, any other
+/// window), staged both ways, in chunks of 2 or 3 channels (the last one shorter) in
+/// f32, in one chunk for an f16 output (whose partial sums may not take more chunks
+/// than the weights do), against the CPU reference.
 #[test]
 fn staged_windowed_convs_in_channel_chunks() {
     use sphere::DType;
@@ -442,9 +447,20 @@ fn staged_windowed_convs_in_channel_chunks() {
         wshape.extend(std::iter::repeat_n(k, dims.len()));
         let mut xshape = vec![ic];
         xshape.extend(&dims);
-        let plane: usize = dims.iter().product();
+        // Texels a staged channel takes: as it lies, or by (row, tap, 4 outputs).
+        let n = dims.len();
+        let ow = (dims[n - 1] + 2 * pad - k) / stride + 1;
+        let rows: usize = dims[..n - 1].iter().product();
+        let per_channel = |taps| {
+            if taps {
+                rows * k * ow.div_ceil(4)
+            } else {
+                (rows * dims[n - 1]).div_ceil(4)
+            }
+        };
         let x = random_tensor(&xshape, 60);
-        for (chunk, dtype) in [(2, DType::F32), (3, DType::F32), (ic, DType::F16)] {
+        let runs = [(2, DType::F32), (3, DType::F32), (ic, DType::F16)];
+        for ((chunk, dtype), taps) in runs.into_iter().flat_map(|r| [(r, true), (r, false)]) {
             let conv = Conv::new(
                 random_tensor(&wshape, 61),
                 Some(random_values(oc, 62)),
@@ -453,10 +469,12 @@ fn staged_windowed_convs_in_channel_chunks() {
             )
             .relu(true)
             .winograd(false)
-            .stage_texels((chunk * plane).div_ceil(4))
+            .stage_texels(chunk * per_channel(taps))
+            .staging_by_taps(Some(taps))
             .storing(dtype);
             let label = format!(
-                "staged k{k} s{stride} {ic}->{oc} {dims:?}, {chunk} channels a chunk {dtype:?}"
+                "staged k{k} s{stride} {ic}->{oc} {dims:?}, {chunk} channels a chunk \
+                 {dtype:?}, by taps {taps}"
             );
             // A staging and at least one product launch a chunk.
             let launches = ic.div_ceil(chunk) * 2;

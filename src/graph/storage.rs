@@ -15,7 +15,8 @@ pub fn describe(graph: &Graph, max_binding: u64) -> Result<Vec<TensorDesc>, Grap
         .values
         .iter()
         .map(|v| {
-            let parts = split_rows(&v.shape, v.dtype, max_binding).ok_or_else(|| {
+            // Parts of whole vec4s ([`part_bytes`]) within the limit.
+            let parts = split_rows(&v.shape, v.dtype, max_binding / 16 * 16).ok_or_else(|| {
                 GraphError::Gpu(GpuError::Validation(format!(
                     "value {:?} of shape {:?}: one row along its first axis exceeds the \
                      device's largest storage binding ({max_binding} bytes)",
@@ -62,10 +63,12 @@ pub fn mark_in_place(graph: &Graph, order: &[usize], descs: &mut [TensorDesc]) {
     }
 }
 
-/// Bytes of a buffer holding part `part` of `d`: whole 32-bit words, at least one.
+/// Bytes of a buffer holding part `part` of `d`: whole vec4s of 32-bit words (a kernel
+/// may bind any tensor as vec4s: conv_tiled.wgsl's SHIFT4 reaches the last, partial
+/// one), at least one.
 pub fn part_bytes(d: &TensorDesc, part: usize) -> u64 {
     let n = d.parts[part].len() * d.row_len();
-    ((n * d.dtype.size()) as u64).div_ceil(4).max(1) * 4
+    ((n * d.dtype.size()) as u64).div_ceil(16).max(1) * 16
 }
 
 /// The slots of the non-constant values of `graph` run in `order`; an output marked
@@ -152,38 +155,37 @@ mod tests {
         // f16 parts hold an even number of rows, so that each starts on a 32-bit word.
         let descs = describe(&graph(false), 20).unwrap();
         assert_eq!(descs[0].parts, vec![0..2, 2..4, 4..6, 6..7]);
-        assert_eq!(part_bytes(&descs[0], 3), 8, "3 halves round up to 2 words");
+        assert_eq!(part_bytes(&descs[0], 3), 16, "3 halves round up to a vec4");
         let err = describe(&graph(true), 32).unwrap_err().to_string();
         assert!(err.contains("\"x\"") && err.contains("(32 bytes)"), "{err}");
     }
 
     #[test]
-    fn a_part_is_its_rows_padded_to_words() {
+    fn a_part_is_its_rows_padded_to_vec4s() {
         let descs = describe(&graph(false), 20).unwrap();
         let bytes: Vec<u8> = (0..42).collect();
-        assert_eq!(
-            part_of(&bytes, &descs[0], 3),
-            vec![36, 37, 38, 39, 40, 41, 0, 0]
-        );
+        let mut last: Vec<u8> = (36..42).collect();
+        last.resize(16, 0);
+        assert_eq!(part_of(&bytes, &descs[0], 3), last);
     }
 
     #[test]
     fn plans_over_the_device_are_refused() {
-        // Both inputs live at once: two slots, 600 bytes and 42 rounded to 44.
+        // Both inputs live at once: two slots, 600 bytes rounded to 608 and 42 to 48.
         let g = graph(true);
         let order = g.topo_order().unwrap();
         let descs = describe(&g, 1 << 20).unwrap();
         let plan = plan(&g, &order, &descs);
-        assert_eq!(plan.planned_bytes(), 600 + 44);
+        assert_eq!(plan.planned_bytes(), 608 + 48);
         assert!(check_fits(&plan.slot_bytes, 1 << 20, None).is_ok());
         let err = check_fits(&plan.slot_bytes, 100, None)
             .unwrap_err()
             .to_string();
-        assert!(err.contains("a buffer of 600 bytes exceeds"), "{err}");
+        assert!(err.contains("a buffer of 608 bytes exceeds"), "{err}");
         let err = check_fits(&plan.slot_bytes, 1 << 20, Some(100))
             .unwrap_err()
             .to_string();
-        assert!(err.contains("644 bytes of activations"), "{err}");
+        assert!(err.contains("656 bytes of activations"), "{err}");
     }
 
     /// `h = conv1(x)`, `y = conv2(h) + r` (Winograd 3x3x3 convs); `r` is `x`, or a

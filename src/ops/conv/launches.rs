@@ -106,6 +106,20 @@ struct PointwiseParams {
     residual: u32,
 }
 
+/// How a conv_tiled.wgsl launch reads its input.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Staged {
+    /// From the storage buffer.
+    No,
+    /// `main_k1`'s TEX: staged by output columns (conv_stage.wgsl `main`).
+    Columns,
+    /// The window entries' TEX_PLAIN: the input planes as they lie (stage_rows.wgsl).
+    Plain,
+    /// The window entries' TEX_TAPS: by (input row, kernel tap, column block)
+    /// (conv_stage.wgsl `main_taps`).
+    Taps,
+}
+
 fn const_bind(values: &[f32]) -> Bind {
     Bind::Const(Arc::new(bytemuck::cast_slice(values).to_vec()))
 }
@@ -279,9 +293,14 @@ impl Conv {
         let partial = self.out == DType::F16;
         let scratch = Bind::output_or_unused(partial, 1, 0);
         // 1x1: the input staged in the scratch texture by columns (below); any other
-        // window: its input channels as they lie, in chunks the texture holds.
+        // window: its input channels by kernel taps or as they lie, in chunks the
+        // texture holds.
         let tex = entry == "main_k1" && staging();
-        let max_chunk = self.plain_chunk(g, partial).filter(|_| entry != "main_k1");
+        let (window, max_chunk) = match self.window_staging(g, entry, aligned, partial) {
+            Some((how, chunk)) => (how, Some(chunk)),
+            None => (Staged::No, None),
+        };
+        let staged_as = if tex { Staged::Columns } else { window };
         // The launches' steps, per output part.
         let part_steps: Vec<Vec<TiledStep>> = y
             .parts
@@ -347,17 +366,21 @@ impl Conv {
                         staged = Some((st.part, st.ic0));
                     }
                     if max_chunk.is_some() && staged != Some((st.part, st.ic0)) {
-                        out.push(self.stage_plain_launch(g, &st));
+                        out.push(if window == Staged::Taps {
+                            self.stage_taps_launch(g, &st)
+                        } else {
+                            self.stage_plain_launch(g, &st)
+                        });
                         staged = Some((st.part, st.ic0));
                     }
                     out.push(self.tiled_launch(
                         g,
                         entry,
-                        [aligned, out4],
+                        [aligned, out4, flat && !out4],
                         (po, ocs),
                         &st,
                         weights,
-                        (range, per_block, tex, max_chunk.is_some()),
+                        (range, per_block, staged_as),
                         &bias,
                         &scratch,
                     ));
@@ -367,22 +390,73 @@ impl Conv {
         Ok(out)
     }
 
-    /// Input channels a launch stages as they lie in memory (the tiled kernels but
-    /// `main_k1`): as many planes as `stage_texels` holds; `None` when staging is off
-    /// or not one plane fits. With f16 partial sums (`partial`) only where that adds no
-    /// chunks: each chunk of each block is a launch with its own 64 KiB weight array,
-    /// and an f16 conv's blocks cannot share a launch (one block's partial sums at a
-    /// time), which took `full` in f16 over its 256 MiB.
-    pub(super) fn plain_chunk(&self, g: &Geom, partial: bool) -> Option<usize> {
-        let plane: usize = g.i.iter().product();
-        let n = self.stage_texels.saturating_mul(4) / plane.max(1);
+    /// How a window entry (the tiled kernels but `main_k1`) stages its input, and the
+    /// input channels a launch then stages: as many as `stage_texels` holds; `None`
+    /// when staging is off or not one channel fits. With f16 partial sums (`partial`)
+    /// only where that adds no chunks: each chunk of each block is a launch with its
+    /// own 64 KiB weight array, and an f16 conv's blocks cannot share a launch (one
+    /// block's partial sums at a time), which took `full` in f16 over its 256 MiB.
+    fn window_staging(
+        &self,
+        g: &Geom,
+        entry: &str,
+        aligned: bool,
+        partial: bool,
+    ) -> Option<(Staged, usize)> {
+        if entry == "main_k1" || !staging() {
+            return None;
+        }
+        // Channels a chunk staged `how` holds, and the chunks that makes.
         let weight_chunk = g.ic.min(TILE_WEIGHTS / (TILE_OC * g.taps()));
-        (staging() && n > 0 && (!partial || n >= weight_chunk)).then_some(n)
+        let fit = |how| self.stage_texels / (Self::staged_texels(g, how, 1) as usize).max(1);
+        let chunks = |n: usize| g.ic.div_ceil(n.clamp(1, weight_chunk));
+        // By taps where rows are not read as aligned vec4s (those take 3 fetches a row
+        // of a width-3 window either way, and by taps the input takes 1.5-3x the
+        // texels: a `full` voxel stride-2 conv measured 1.6 s plain, 2.0 s by taps),
+        // unless it adds chunks: each chunk adds onto the whole output again (the
+        // stem's 3 channels would take 3). An image stride-2 conv: 232 ms plain, 163 ms
+        // by taps.
+        let taps = self
+            .stage_by_taps
+            .unwrap_or_else(|| !aligned && chunks(fit(Staged::Taps)) <= chunks(fit(Staged::Plain)));
+        let how = if taps { Staged::Taps } else { Staged::Plain };
+        let n = fit(how);
+        (n > 0 && (!partial || n >= weight_chunk)).then_some((how, n))
     }
 
-    /// Texels of step `st`'s staged input planes.
-    fn plain_texels(g: &Geom, st: &TiledStep) -> u64 {
-        (st.ics * g.i.iter().product::<usize>()).div_ceil(4) as u64
+    /// Texels of `ics` input channels staged `how` (a window entry's).
+    fn staged_texels(g: &Geom, how: Staged, ics: usize) -> u64 {
+        let plane: usize = g.i.iter().product();
+        match how {
+            Staged::Plain => (ics * plane).div_ceil(4) as u64,
+            Staged::Taps => (ics * g.i[0] * g.i[1] * g.k[2] * g.o[2].div_ceil(4)) as u64,
+            Staged::No | Staged::Columns => 0,
+        }
+    }
+
+    /// conv_stage.wgsl `main_taps`: step `st`'s input channels by kernel taps into the
+    /// scratch texture.
+    fn stage_taps_launch(&self, g: &Geom, st: &TiledStep) -> Launch {
+        let texels = Self::staged_texels(g, Staged::Taps, st.ics);
+        let params = StageParams {
+            g: conv_geom(g, st.ics, g.oc),
+            ic0: st.ic0 as u32,
+            ics: st.ics as u32,
+            s0: 0,
+            ns: 0,
+        };
+        let x = Bind::Input {
+            input: 0,
+            part: st.part,
+        };
+        Launch::new("conv_stage.wgsl", "main_taps", &params)
+            .bind(x.clone())
+            .bind(Bind::Scratch {
+                texels,
+                write: true,
+            })
+            .bind(x)
+            .threads(texels)
     }
 
     /// stage_rows.wgsl: step `st`'s input planes into the scratch texture.
@@ -401,32 +475,36 @@ impl Conv {
             s0: range.start as u32,
             ns: range.len() as u32,
         };
+        let x = Bind::Input {
+            input: 0,
+            part: st.part,
+        };
         Launch::new("conv_stage.wgsl", "main", &params)
-            .bind(Bind::Input {
-                input: 0,
-                part: st.part,
-            })
+            .bind(x.clone())
             .bind(Bind::Scratch {
                 texels: (st.ics * range.len()) as u64,
                 write: true,
             })
+            .bind(x)
+            .constant("CONSECUTIVE", (g.s[2] == 1) as u8 as f64)
             .threads((st.ics * range.len()) as u64)
     }
 
-    /// One launch of conv_tiled.wgsl `entry`: step `st` (its packed `weights`) of
+    /// One launch of conv_tiled.wgsl `entry` with its overrides `[ALIGNED, OUT4,
+    /// SHIFT4]` (SHIFT4: a flattened 1x1 conv whose positions are no multiple of 4,
+    /// so that each output row starts inside a vec4): step `st` (its packed `weights`) of
     /// output part `po` (channels `ocs`) over the positions `range`, `per_block`
-    /// threads a block, reading the input staged by columns (`tex`) or as it lies
-    /// (`plain`).
+    /// threads a block, reading the input as `staged`.
     #[allow(clippy::too_many_arguments)]
     fn tiled_launch(
         &self,
         g: &Geom,
         entry: &'static str,
-        [aligned, out4]: [bool; 2],
+        [aligned, out4, shift4]: [bool; 3],
         (po, ocs): (usize, &Range<usize>),
         st: &TiledStep,
         weights: &Bind,
-        (range, per_block, tex, plain): (&Range<usize>, usize, bool, bool),
+        (range, per_block, staged): (&Range<usize>, usize, Staged),
         bias: &Bind,
         scratch: &Bind,
     ) -> Launch {
@@ -446,7 +524,9 @@ impl Conv {
         // through the f32 scratch (an f16 output's launches but a lone one).
         // The output and residual are then bound only as vec4s: WebGPU forbids
         // a writable binding that aliases another.
-        let vec_store = out4 && (!partial || (st.first && st.last));
+        let whole = !partial || (st.first && st.last);
+        let vec_store = out4 && whole;
+        let shifted = shift4 && whole;
         let bound = (
             Bind::Output {
                 output: 0,
@@ -454,7 +534,7 @@ impl Conv {
             },
             self.residual_bind(po),
         );
-        let ((y, res), (y4, res4)) = if vec_store {
+        let ((y, res), (y4, res4)) = if vec_store || shifted {
             ((unused(), unused()), bound)
         } else {
             (bound, (unused(), unused()))
@@ -476,19 +556,19 @@ impl Conv {
             .bind(y4)
             .bind(res4)
             .bind(Bind::Scratch {
-                texels: if tex {
+                texels: if staged == Staged::Columns {
                     (st.ics * range.len()) as u64
-                } else if plain {
-                    Self::plain_texels(g, st)
                 } else {
-                    0
+                    Self::staged_texels(g, staged, st.ics)
                 },
                 write: false,
             })
             .constant("ALIGNED", aligned as u8 as f64)
             .constant("OUT4", vec_store as u8 as f64)
-            .constant("TEX", tex as u8 as f64)
-            .constant("TEX_PLAIN", plain as u8 as f64)
+            .constant("SHIFT4", shifted as u8 as f64)
+            .constant("TEX", (staged == Staged::Columns) as u8 as f64)
+            .constant("TEX_PLAIN", (staged == Staged::Plain) as u8 as f64)
+            .constant("TEX_TAPS", (staged == Staged::Taps) as u8 as f64)
             .threads((st.blocks * per_block) as u64)
     }
 }

@@ -71,6 +71,10 @@ pub struct Conv {
     /// ([`crate::ops::launch::STAGE_TEXELS`]; tests make it small, to cut a 1x1 conv's
     /// positions into ranges and another window's input channels into chunks).
     pub stage_texels: usize,
+    /// How a window conv on subgroups stages its input: `None` as the op decides (by
+    /// kernel taps where its rows are not read as aligned vec4s and that adds no
+    /// chunks), `Some(true)` by taps, `Some(false)` as it lies (for tests and A/B runs).
+    pub stage_by_taps: Option<bool>,
 }
 
 /// Geometry normalised to three spatial axes.
@@ -117,6 +121,7 @@ impl Conv {
             winograd_min_channels: winograd_gpu::MIN_CHANNELS,
             winograd_weights: Default::default(),
             stage_texels: super::launch::STAGE_TEXELS,
+            stage_by_taps: None,
         }
     }
     /// Stores the output as `dtype` (f32 or f16).
@@ -151,6 +156,13 @@ impl Conv {
     /// Stages at most `texels` scratch texels at once (on subgroups).
     pub fn stage_texels(mut self, texels: usize) -> Self {
         self.stage_texels = texels.max(1);
+        self
+    }
+
+    /// Stages a window conv's input by kernel taps (`Some(true)`), as it lies
+    /// (`Some(false)`) or as the op decides (`None`); see [`Conv::stage_by_taps`].
+    pub fn staging_by_taps(mut self, taps: Option<bool>) -> Self {
+        self.stage_by_taps = taps;
         self
     }
 
@@ -241,7 +253,7 @@ impl Conv {
             return Vec::new();
         }
         let taps = self.weight.shape[2..].iter().product();
-        // (A staged input adds no chunks to an f16 conv: `plain_chunk`.)
+        // (A staged input adds no chunks to an f16 conv: `window_staging`.)
         if schedule::overflows(self.weight.shape[1], taps) {
             let out = self.out_shape(x).expect("shape checked by the graph");
             vec![vec![TILE_OC, out[1..].iter().product()]]

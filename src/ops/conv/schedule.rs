@@ -92,9 +92,11 @@ pub struct TiledStep {
 ///
 /// Several whole blocks share a launch when a block's weights for all of a part's
 /// input channels fit the uniform array (small late layers: few positions, many
-/// channels); otherwise one block a launch, in chunks of input channels. With
-/// `partial` sums (an f16 output) and several input parts, the launches go block by
-/// block, so that one block's partial sums are finished before the next block starts.
+/// channels); otherwise one block a launch, in chunks of input channels. The launches
+/// go part by part and chunk by chunk, every block of a chunk in turn, so that a
+/// staged chunk is staged once. With `partial` sums (an f16 output) they go block by
+/// block instead, so that one block's partial sums are finished before the next block
+/// starts.
 pub fn tiled_steps(
     n_blocks: usize,
     parts: &[Range<usize>],
@@ -144,10 +146,21 @@ pub fn tiled_steps(
             } else {
                 (TILE_WEIGHTS / (chunk * taps * TILE_OC)).clamp(1, n_blocks)
             };
-            for b0 in (0..n_blocks).step_by(per_launch) {
-                for ic0 in (0..ics.len()).step_by(chunk) {
-                    out.push(step(pi, b0, per_launch.min(n_blocks - b0), ic0, chunk));
-                }
+            // Chunk by chunk, every block of a chunk in turn (a staged chunk is staged
+            // once), or with partial sums block by block.
+            let blocks = (0..n_blocks).step_by(per_launch);
+            let chunks = (0..ics.len()).step_by(chunk);
+            let pairs: Vec<(usize, usize)> = if partial {
+                blocks
+                    .flat_map(|b| chunks.clone().map(move |c| (b, c)))
+                    .collect()
+            } else {
+                chunks
+                    .flat_map(|c| blocks.clone().map(move |b| (b, c)))
+                    .collect()
+            };
+            for (b0, ic0) in pairs {
+                out.push(step(pi, b0, per_launch.min(n_blocks - b0), ic0, chunk));
             }
         }
     }
@@ -257,8 +270,8 @@ mod tests {
         let steps = tiled_steps(5, &parts(8), 27, false, usize::MAX);
         let blocks: Vec<_> = steps.iter().map(|s| (s.block0, s.blocks)).collect();
         assert_eq!(blocks, vec![(0, 4), (4, 1)]);
-        // 64 input channels overflow: chunks of 37 channels (16384 / 432), first and
-        // last marked per block.
+        // 64 input channels overflow: chunks of 37 channels (16384 / 432), chunk by
+        // chunk, first and last marked per block.
         let steps = tiled_steps(2, &parts(64), 27, false, usize::MAX);
         let chunks: Vec<_> = steps
             .iter()
@@ -268,8 +281,8 @@ mod tests {
             chunks,
             vec![
                 (0, 0, 37, true, false),
-                (0, 37, 27, false, true),
                 (1, 0, 37, true, false),
+                (0, 37, 27, false, true),
                 (1, 37, 27, false, true),
             ]
         );
