@@ -2,7 +2,7 @@
 //! IC OC D H W [BLOCK_MIB]` (a 3x3x3 conv, padding 1; D = 1 for a 3x3 2D conv; `K1=1`:
 //! a 1x1 conv), with Winograd on (blocks of BLOCK_MIB MiB) and off, in one process
 //! (`MODES=on`: on only; `NO_SUBGROUPS=1`: the portable kernels; `STRIDE=2`: stride 2,
-//! where Winograd does not apply).
+//! where Winograd does not apply; `RES=1`: with a residual input, as in a ResNet block).
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -42,6 +42,7 @@ fn main() {
         Ok("on") => vec![true, true],
         _ => vec![true, false, true, false],
     };
+    let residual = std::env::var_os("RES").is_some();
     for on in modes {
         let conv = Conv::new(
             random_tensor(&wshape, 2),
@@ -53,16 +54,25 @@ fn main() {
         .winograd(on)
         .winograd_min_channels(1)
         .winograd_block_bytes(block << 20)
+        .with_residual(residual)
         .storing(DType::F32);
         let mut g = Graph::new();
         let xv = g.input("x", &x.shape, DType::F32);
-        let y = g.add("conv", Op::new(conv), &[xv]).unwrap();
+        let out_shape = conv.out_shape(&x.shape).expect("a shape");
+        let r = random_tensor(&out_shape, 4);
+        let rv = residual.then(|| g.input("r", &out_shape, DType::F32));
+        let ins: Vec<_> = [Some(xv), rv].into_iter().flatten().collect();
+        let y = g.add("conv", Op::new(conv), &ins).unwrap();
         g.output(y);
         let mut ex = GpuExecutor::new(&ctx, g).expect("executor");
         let n = ex.dispatch_count();
-        ex.run(&[(xv, &x)]).unwrap();
+        let feed: Vec<_> = [Some((xv, &x)), rv.map(|rv| (rv, &r))]
+            .into_iter()
+            .flatten()
+            .collect();
+        ex.run(&feed).unwrap();
         let t = Instant::now();
-        ex.run(&[(xv, &x)]).unwrap();
+        ex.run(&feed).unwrap();
         let node_ms = ex.profile().map_or(f64::NAN, |p| p.total_seconds() * 1e3);
         println!(
             "winograd {on}: {:.1} ms, node {node_ms:.1} ms ({n} dispatches)",

@@ -7,7 +7,6 @@
 #include "common.wgsl"
 #include "conv_geom.wgsl"
 #dtype XT 1
-#dtype X4T 3
 
 struct Params {
     g: ConvGeom,
@@ -19,26 +18,6 @@ struct Params {
 @group(0) @binding(0) var<uniform> params: Params;
 @group(0) @binding(1) var<storage, read> x: array<XT>;
 @group(0) @binding(2) var staged: texture_storage_2d<rgba32float, write>;
-// The input again, as vec4s, for CONSECUTIVE (bound by main_taps too: one layout a file).
-@group(0) @binding(3) var<storage, read> x4: array<vec4<X4T>>;
-
-// main with stride 1 along the rows: a column's 4 inputs are consecutive, so they come
-// from the one or two vec4s they lie in (each storage load is a loop over the lanes on
-// llvmpipe: 2 loads at most instead of 4).
-override CONSECUTIVE: bool = false;
-
-// The 4 inputs from element e of x4's flat view (zero past its end).
-fn four_from(e: u32) -> vec4<f32> {
-    let q = e / 4u;
-    let a = vec4<f32>(x4[q]);
-    let r = e % 4u;
-    if (r == 0u) { return a; }
-    var b = vec4<f32>(0.0);
-    if (q + 1u < arrayLength(&x4)) { b = vec4<f32>(x4[q + 1u]); }
-    if (r == 1u) { return vec4<f32>(a.yzw, b.x); }
-    if (r == 2u) { return vec4<f32>(a.zw, b.xy); }
-    return vec4<f32>(a.w, b.xyz);
-}
 
 @compute @workgroup_size(WG)
 fn main(th: Thread) {
@@ -52,16 +31,9 @@ fn main(th: Thread) {
     let r = s / owb;
     let row = (((params.ic0 + ci) * g.id + (r / g.oh) * g.sd) * g.ih + (r % g.oh) * g.sh) * g.iw;
     var v = vec4<f32>(0.0);
-    if (CONSECUTIVE) {
-        let f = four_from(row + xb * 4u);
-        for (var j = 0u; j < 4u; j++) {
-            if (xb * 4u + j < g.ow) { v[j] = f[j]; }
-        }
-    } else {
-        for (var j = 0u; j < 4u; j++) {
-            let ox = xb * 4u + j;
-            if (ox < g.ow) { v[j] = f32(x[row + ox * g.sw]); }
-        }
+    for (var j = 0u; j < 4u; j++) {
+        let ox = xb * 4u + j;
+        if (ox < g.ow) { v[j] = f32(x[row + ox * g.sw]); }
     }
     textureStore(staged, scratch_at(i), v);
 }

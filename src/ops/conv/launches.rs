@@ -455,7 +455,6 @@ impl Conv {
                 texels,
                 write: true,
             })
-            .bind(x)
             .threads(texels)
     }
 
@@ -485,8 +484,6 @@ impl Conv {
                 texels: (st.ics * range.len()) as u64,
                 write: true,
             })
-            .bind(x)
-            .constant("CONSECUTIVE", (g.s[2] == 1) as u8 as f64)
             .threads((st.ics * range.len()) as u64)
     }
 
