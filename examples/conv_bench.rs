@@ -2,7 +2,7 @@
 //! IC OC D H W [BLOCK_MIB]` (a 3x3x3 conv, padding 1; D = 1 for a 3x3 2D conv; `K1=1`:
 //! a 1x1 conv), with Winograd on (blocks of BLOCK_MIB MiB) and off, in one process
 //! (`MODES=on`: on only; `NO_SUBGROUPS=1`: the portable kernels; `STRIDE=2`: stride 2,
-//! where Winograd does not apply; `RES=1`: with a residual input, as in a ResNet block).
+//! where Winograd does not apply; `K=7`: a 7x7 (or any odd size) kernel; `RES=1`: with a residual input, as in a ResNet block).
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -29,7 +29,7 @@ fn main() {
     let k = if std::env::var_os("K1").is_some() {
         1
     } else {
-        3
+        std::env::var("K").map_or(3, |s| s.parse().expect("a kernel size"))
     };
     let (wshape, xshape) = if d == 1 {
         (vec![oc, ic, k, k], vec![ic, h, w])

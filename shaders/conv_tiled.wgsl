@@ -137,6 +137,32 @@ fn x_at(row: vec2<u32>, i: i32) -> f32 {
     return select(0.0, v, row.y != 0u && i >= 0 && i < i32(params.g.iw));
 }
 
+// TEX_PLAIN: inputs i0 .. i0 + 12 of `row` (input_row) from the 4 texels they lie in
+// (4 fetches instead of 13), as x_at gives them: 0 outside the row or on a padding row.
+// Element 12 is the last vec4's x.
+fn plain13(row: vec2<u32>, i0: i32) -> array<vec4<f32>, 4> {
+    let e = i32(row.x) + i0;
+    let q = e >> 2u;
+    let o = u32(e & 3);
+    var t: array<vec4<f32>, 5>;
+    for (var k = 0; k < 4; k++) {
+        let at = q + k;
+        t[k] = select(vec4<f32>(0.0), textureLoad(xt, scratch_at(u32(max(at, 0))), 0), at >= 0);
+    }
+    t[4] = vec4<f32>(0.0);
+    var out: array<vec4<f32>, 4>;
+    let iw = i32(params.g.iw);
+    for (var k = 0; k < 4; k++) {
+        let a = t[k];
+        let b = t[k + 1];
+        let v = select(select(select(a, vec4<f32>(a.yzw, b.x), o == 1u), vec4<f32>(a.zw, b.xy),
+                              o == 2u), vec4<f32>(a.w, b.xyz), o == 3u);
+        let i = vec4<i32>(i0 + 4 * k) + vec4<i32>(0, 1, 2, 3);
+        out[k] = select(vec4<f32>(0.0), v, i >= vec4<i32>(0) & i < vec4<i32>(iw) & vec4<bool>(row.y != 0u));
+    }
+    return out;
+}
+
 fn store(p: Pos, acc: Acc) {
     if (!p.live) { return; }
     let plane = params.g.od * params.g.oh * params.g.ow;
@@ -488,10 +514,22 @@ fn main_k7s2(th: Thread, @builtin(subgroup_invocation_id) lane: u32) {
                     continue;
                 }
                 // Inputs i0 .. i0 + 12.
-                let v0 = vec4<f32>(x_at(row, i0), x_at(row, i0 + 1), x_at(row, i0 + 2), x_at(row, i0 + 3));
-                let v1 = vec4<f32>(x_at(row, i0 + 4), x_at(row, i0 + 5), x_at(row, i0 + 6), x_at(row, i0 + 7));
-                let v2 = vec4<f32>(x_at(row, i0 + 8), x_at(row, i0 + 9), x_at(row, i0 + 10), x_at(row, i0 + 11));
-                let v3 = x_at(row, i0 + 12);
+                var v0: vec4<f32>;
+                var v1: vec4<f32>;
+                var v2: vec4<f32>;
+                var v3: f32;
+                if (TEX_PLAIN) {
+                    let r = plain13(row, i0);
+                    v0 = r[0];
+                    v1 = r[1];
+                    v2 = r[2];
+                    v3 = r[3].x;
+                } else {
+                    v0 = vec4<f32>(x_at(row, i0), x_at(row, i0 + 1), x_at(row, i0 + 2), x_at(row, i0 + 3));
+                    v1 = vec4<f32>(x_at(row, i0 + 4), x_at(row, i0 + 5), x_at(row, i0 + 6), x_at(row, i0 + 7));
+                    v2 = vec4<f32>(x_at(row, i0 + 8), x_at(row, i0 + 9), x_at(row, i0 + 10), x_at(row, i0 + 11));
+                    v3 = x_at(row, i0 + 12);
+                }
                 // Tap c reads inputs c, c + 2, c + 4, c + 6.
                 var u = tap(acc, vec4<f32>(v0.x, v0.z, v1.x, v1.z), w0.x, w0.y);
                 u = tap(u, vec4<f32>(v0.y, v0.w, v1.y, v1.w), w1.x, w1.y);
