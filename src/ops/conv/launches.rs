@@ -406,22 +406,25 @@ impl Conv {
         if entry == "main_k1" || !staging() {
             return None;
         }
-        // Channels a chunk staged `how` holds, and the chunks that makes.
+        // Channels a chunk staged `how` holds, the chunks that makes, and whether it
+        // stages at all.
         let weight_chunk = g.ic.min(TILE_WEIGHTS / (TILE_OC * g.taps()));
         let fit = |how| self.stage_texels / (Self::staged_texels(g, how, 1) as usize).max(1);
         let chunks = |n: usize| g.ic.div_ceil(n.clamp(1, weight_chunk));
+        let stages = |n: usize| n > 0 && (!partial || n >= weight_chunk);
         // By taps where rows are not read as aligned vec4s (those take 3 fetches a row
         // of a width-3 window either way, and by taps the input takes 1.5-3x the
         // texels: a `full` voxel stride-2 conv measured 1.6 s plain, 2.0 s by taps),
         // unless it adds chunks: each chunk adds onto the whole output again (the
         // stem's 3 channels would take 3). An image stride-2 conv: 232 ms plain, 163 ms
         // by taps.
-        let taps = self
-            .stage_by_taps
-            .unwrap_or_else(|| !aligned && chunks(fit(Staged::Taps)) <= chunks(fit(Staged::Plain)));
+        let taps = self.stage_by_taps.unwrap_or_else(|| {
+            let (t, p) = (fit(Staged::Taps), fit(Staged::Plain));
+            !aligned && stages(t) && chunks(t) <= chunks(p)
+        });
         let how = if taps { Staged::Taps } else { Staged::Plain };
         let n = fit(how);
-        (n > 0 && (!partial || n >= weight_chunk)).then_some((how, n))
+        stages(n).then_some((how, n))
     }
 
     /// Texels of `ics` input channels staged `how` (a window entry's).
@@ -445,12 +448,11 @@ impl Conv {
             s0: 0,
             ns: 0,
         };
-        let x = Bind::Input {
-            input: 0,
-            part: st.part,
-        };
         Launch::new("conv_stage.wgsl", "main_taps", &params)
-            .bind(x.clone())
+            .bind(Bind::Input {
+                input: 0,
+                part: st.part,
+            })
             .bind(Bind::Scratch {
                 texels,
                 write: true,
@@ -474,12 +476,11 @@ impl Conv {
             s0: range.start as u32,
             ns: range.len() as u32,
         };
-        let x = Bind::Input {
-            input: 0,
-            part: st.part,
-        };
         Launch::new("conv_stage.wgsl", "main", &params)
-            .bind(x.clone())
+            .bind(Bind::Input {
+                input: 0,
+                part: st.part,
+            })
             .bind(Bind::Scratch {
                 texels: (st.ics * range.len()) as u64,
                 write: true,
