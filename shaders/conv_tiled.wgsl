@@ -131,6 +131,13 @@ fn tap_x(row: vec2<u32>, c: u32, p: Pos) -> vec4<f32> {
     return select(vec4<f32>(0.0), textureLoad(xt, scratch_at(at), 0), row.y != 0u);
 }
 
+// TEX_TAPS: the three taps of a width-3 row with this lane's weights w0..w2 (tap order
+// 0, 1, 2, as the unstaged paths sum them).
+fn taps3(acc: Acc, row: vec2<u32>, p: Pos, w0: vec2<f32>, w1: vec2<f32>, w2: vec2<f32>) -> Acc {
+    return tap(tap(tap(acc, tap_x(row, 0u, p), w0.x, w0.y), tap_x(row, 1u, p), w1.x, w1.y),
+               tap_x(row, 2u, p), w2.x, w2.y);
+}
+
 // x[row + i] for i in [0, iw), else 0.
 fn x_at(row: vec2<u32>, i: i32) -> f32 {
     let v = x_scalar(row.x + u32(clamp(i, 0, i32(params.g.iw) - 1)));
@@ -408,9 +415,7 @@ fn main_k3s1(th: Thread, @builtin(subgroup_invocation_id) lane: u32) {
                 let w1 = weights(p.wbase + wrow + 1u, lane);
                 let w2 = weights(p.wbase + wrow + 2u, lane);
                 if (TEX_TAPS) {
-                    acc = tap(acc, tap_x(row, 0u, p), w0.x, w0.y);
-                    acc = tap(acc, tap_x(row, 1u, p), w1.x, w1.y);
-                    acc = tap(acc, tap_x(row, 2u, p), w2.x, w2.y);
+                    acc = taps3(acc, row, p, w0, w1, w2);
                     continue;
                 }
                 var xa: vec4<f32>;
@@ -454,8 +459,7 @@ fn main_k3s2(th: Thread, @builtin(subgroup_invocation_id) lane: u32) {
                 let w1 = weights(p.wbase + wrow + 1u, lane);
                 let w2 = weights(p.wbase + wrow + 2u, lane);
                 if (TEX_TAPS) {
-                    acc = tap(tap(tap(acc, tap_x(row, 0u, p), w0.x, w0.y), tap_x(row, 1u, p), w1.x,
-                                  w1.y), tap_x(row, 2u, p), w2.x, w2.y);
+                    acc = taps3(acc, row, p, w0, w1, w2);
                     continue;
                 }
                 // Inputs i0 .. i0 + 8: first (i0), lo (i0 + 1 .. i0 + 4), hi (i0 + 5 .. i0 + 8).
