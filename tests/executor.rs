@@ -190,6 +190,54 @@ fn per_node_gpu_times_when_supported() {
     assert_eq!(with, outputs_bytes(&exec.run(&refs).unwrap()));
 }
 
+/// With launch timing every dispatch is timed alone: the kernels' launch counts add
+/// up to the executor's dispatches, a node's time is the sum of its launches', and
+/// the outputs are the bytes of an untimed run.
+#[test]
+fn launch_times_cover_every_dispatch() {
+    let (graph, inputs) = selfcheck::graph().unwrap();
+    let refs: Vec<_> = inputs.iter().map(|(id, t)| (*id, t)).collect();
+    let mut exec = GpuExecutor::new(ctx(), graph.clone()).unwrap();
+    let plain = outputs_bytes(&exec.run(&refs).unwrap());
+    exec.set_launch_timing(true);
+    let timed = outputs_bytes(&exec.run(&refs).unwrap());
+    assert_eq!(plain, timed, "launch timing changed the outputs");
+    let Some(p) = exec.profile() else {
+        assert!(
+            !ctx().has_timestamps(),
+            "timestamps supported but no profile"
+        );
+        return;
+    };
+    assert_eq!(p.source, "host clock a launch");
+    assert_eq!(p.nodes.len(), graph.nodes.len());
+    for n in &p.nodes {
+        let sum: f64 = n.launches.iter().map(|l| l.seconds).sum();
+        assert_eq!(n.seconds, sum, "node {}", n.name);
+        for l in &n.launches {
+            let (shader, entry) = l.kernel.split_once(':').expect("shader:entry");
+            assert!(
+                shader.ends_with(".wgsl") && !entry.is_empty(),
+                "{}",
+                l.kernel
+            );
+        }
+    }
+    let kernels = p.kernels();
+    let launches: usize = kernels.iter().map(|k| k.count).sum();
+    assert_eq!(launches, exec.dispatch_count());
+    assert!(kernels.windows(2).all(|w| w[0].seconds >= w[1].seconds));
+    assert!(
+        kernels.iter().any(|k| k.kernel.contains("conv")),
+        "{kernels:?}"
+    );
+    // Off again: one submission a node, no launches listed.
+    exec.set_launch_timing(false);
+    assert_eq!(plain, outputs_bytes(&exec.run(&refs).unwrap()));
+    let p = exec.profile().expect("a profile");
+    assert!(p.nodes.iter().all(|n| n.launches.is_empty()));
+}
+
 #[test]
 fn tensor_over_the_real_binding_limit() {
     // 34 x 1024 x 1024 f32 = 136 MiB, over llvmpipe's 128 MiB binding limit.

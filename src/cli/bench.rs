@@ -76,6 +76,11 @@ pub struct ModelBenchArgs {
     /// Also list the N slowest nodes of the last run (name, ms, GFLOP/s).
     #[arg(long, default_value_t = 0)]
     pub nodes: usize,
+    /// Also time every launch (one submission each) and list the N kernels
+    /// (shader:entry) with the most time over the last run: ms, launches, share.
+    /// GPU adapters only; node times then include a submission's overhead a launch.
+    #[arg(long, default_value_t = 0)]
+    pub kernels: usize,
     /// Storage of the feature maps: f32, or f16 (f32 arithmetic).
     #[arg(long, value_enum, default_value = "f32")]
     pub precision: sphere::model::Precision,
@@ -224,6 +229,13 @@ fn bench_model(args: &ModelBenchArgs) -> anyhow::Result<()> {
         ..Default::default()
     };
     let mut engine = Engine::new(&backend, &cfg, &weights, options)?;
+    if args.kernels > 0 {
+        anyhow::ensure!(
+            !matches!(backend, sphere::backend::Backend::Cpu),
+            "--kernels times GPU launches; the cpu backend has none (use --nodes)"
+        );
+        engine.set_launch_timing(true);
+    }
     let build = t0.elapsed().as_secs_f64();
     let frame = synthetic_frame(&cfg, 7);
     let t0 = Instant::now();
@@ -233,6 +245,7 @@ fn bench_model(args: &ModelBenchArgs) -> anyhow::Result<()> {
     let mut per_stage: Vec<Vec<f64>> = vec![Vec::new(); STAGES.len()];
     let mut flops = vec![0u64; STAGES.len()];
     let mut slowest: Vec<(String, f64, u64)> = Vec::new();
+    let mut kernels = Vec::new();
     for _ in 0..args.runs.max(1) {
         let t0 = Instant::now();
         engine.run(&frame)?;
@@ -240,6 +253,7 @@ fn bench_model(args: &ModelBenchArgs) -> anyhow::Result<()> {
         if let Some(p) = engine.profile() {
             let mut s = vec![0.0; STAGES.len()];
             flops = vec![0u64; STAGES.len()];
+            kernels = p.kernels();
             slowest = p
                 .nodes
                 .iter()
@@ -273,6 +287,9 @@ fn bench_model(args: &ModelBenchArgs) -> anyhow::Result<()> {
             "precision": format!("{:?}", args.precision).to_lowercase(),
             "first_run_seconds": first, "median_seconds": total, "runs": args.runs,
             "stages": stages,
+            "kernels": kernels.iter().take(args.kernels).map(|k| serde_json::json!({
+                "kernel": k.kernel, "seconds": k.seconds, "launches": k.count,
+            })).collect::<Vec<_>>(),
             "planned_activation_bytes": memory.map(|m| m.0),
             "naive_activation_bytes": memory.map(|m| m.1),
             "weight_bytes": memory.map(|m| m.2),
@@ -320,6 +337,16 @@ fn bench_model(args: &ModelBenchArgs) -> anyhow::Result<()> {
             "  node {name:<40} {:>10.1} ms {:>7.2} GFLOP/s",
             t * 1e3,
             if *t > 0.0 { *f as f64 / 1e9 / t } else { 0.0 }
+        );
+    }
+    let launched: f64 = kernels.iter().map(|k| k.seconds).sum();
+    for k in kernels.iter().take(args.kernels) {
+        println!(
+            "  kernel {:<38} {:>10.1} ms {:>5} launches {:>6.1}%",
+            k.kernel,
+            k.seconds * 1e3,
+            k.count,
+            100.0 * k.seconds / launched.max(1e-12)
         );
     }
     if let Some((planned, naive, weights)) = memory {

@@ -91,6 +91,7 @@ impl CpuExecutor {
                 kind: node.op.kind(),
                 seconds,
                 flops: node.op.flops(&in_shapes, &out_shapes),
+                launches: Vec::new(),
             });
             // Outputs nothing reads (an op's scratch) are dropped at once.
             for (id, t) in node.outputs.iter().zip(outs) {

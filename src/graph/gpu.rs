@@ -11,7 +11,7 @@ use std::sync::{Arc, Mutex};
 use super::bind::{Binder, Buffers, ScratchTexture, SlotArena};
 use super::dispatch::{self, DeviceLimits};
 use super::planner::{self, MemoryPlan};
-use super::profile::{pass_seconds, GpuTimer, NodeTime, Profile};
+use super::profile::{pass_seconds, GpuTimer, LaunchTime, NodeTime, Profile};
 use super::storage::{self, part_of};
 use super::{Graph, GraphError, ValueId};
 use crate::gpu::{GpuContext, GpuError};
@@ -23,6 +23,8 @@ struct Dispatch {
     pipeline: Arc<wgpu::ComputePipeline>,
     bind_group: wgpu::BindGroup,
     groups: (u32, u32),
+    /// "shader:entry", for per-launch profiles.
+    kernel: String,
 }
 
 struct Step {
@@ -47,6 +49,8 @@ pub struct GpuExecutor {
     /// Profile runs time each node on the host instead of by GPU timestamps: native
     /// builds on a software adapter (see `run_scoped`).
     host_timed: bool,
+    /// Profile runs also time every launch alone ([`GpuExecutor::set_launch_timing`]).
+    launch_timing: bool,
 }
 
 impl GpuExecutor {
@@ -171,6 +175,7 @@ impl GpuExecutor {
             profile: None,
             host_timed: cfg!(not(target_arch = "wasm32"))
                 && crate::gpu::context::is_software(&ctx.info),
+            launch_timing: false,
         })
     }
 
@@ -218,6 +223,7 @@ impl GpuExecutor {
                         pipeline: kernel.pipeline,
                         bind_group,
                         groups: r.groups,
+                        kernel: format!("{}:{}", l.shader, l.entry),
                     });
                 }
                 Ok(Step {
@@ -242,6 +248,14 @@ impl GpuExecutor {
         } else if self.timer.is_none() && self.ctx.has_timestamps() {
             self.timer = Some(GpuTimer::new(&self.ctx.device, self.steps.len()));
         }
+    }
+
+    /// Profile runs time each launch too (native builds only): one submission and
+    /// wait a launch, on the host clock, so a node's time is the sum of its
+    /// launches' and includes a submission's overhead each (negligible on a software
+    /// adapter, some microseconds on a GPU). The times are in each node's `launches`.
+    pub fn set_launch_timing(&mut self, on: bool) {
+        self.launch_timing = on && cfg!(not(target_arch = "wasm32"));
     }
 
     pub fn graph(&self) -> &Graph {
@@ -334,8 +348,9 @@ impl GpuExecutor {
             .device
             .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("run") });
         let mut host_seconds = Vec::new();
+        let mut launch_seconds: Vec<Vec<LaunchTime>> = Vec::new();
         match &self.timer {
-            Some(_) if self.host_timed => {
+            Some(_) if self.host_timed || self.launch_timing => {
                 // A software adapter: one submission a node, timed on the host.
                 // lavapipe's timestamps come out wrong once a kernel has used a texture
                 // (the scratch texture): the passes of other nodes then read as taking
@@ -349,19 +364,42 @@ impl GpuExecutor {
                 };
                 queue.submit([]);
                 wait()?;
-                for step in &self.steps {
+                let submit = |label: &str, dispatches: &[Dispatch]| {
                     let t = std::time::Instant::now();
                     let mut enc = device.create_command_encoder(&Default::default());
                     {
                         let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                            label: Some(&self.graph.nodes[step.node].name),
+                            label: Some(label),
                             timestamp_writes: None,
                         });
-                        record(&mut pass, step);
+                        record(&mut pass, dispatches);
                     }
                     queue.submit([enc.finish()]);
-                    wait()?;
-                    host_seconds.push(t.elapsed().as_secs_f64());
+                    wait().map(|_| t.elapsed().as_secs_f64())
+                };
+                for step in &self.steps {
+                    let name = &self.graph.nodes[step.node].name;
+                    if !self.launch_timing {
+                        host_seconds.push(submit(name, &step.dispatches)?);
+                        continue;
+                    }
+                    let mut launches: Vec<LaunchTime> = Vec::new();
+                    for d in &step.dispatches {
+                        let seconds = submit(name, std::slice::from_ref(d))?;
+                        match launches.iter_mut().find(|l| l.kernel == d.kernel) {
+                            Some(l) => {
+                                l.seconds += seconds;
+                                l.count += 1;
+                            }
+                            None => launches.push(LaunchTime {
+                                kernel: d.kernel.clone(),
+                                seconds,
+                                count: 1,
+                            }),
+                        }
+                    }
+                    host_seconds.push(launches.iter().map(|l| l.seconds).sum());
+                    launch_seconds.push(launches);
                 }
             }
             Some(timer) => {
@@ -370,7 +408,7 @@ impl GpuExecutor {
                         label: Some(&self.graph.nodes[step.node].name),
                         timestamp_writes: Some(timer.writes(i)),
                     });
-                    record(&mut pass, step);
+                    record(&mut pass, &step.dispatches);
                 }
                 timer.resolve(&mut encoder);
             }
@@ -380,7 +418,7 @@ impl GpuExecutor {
                     timestamp_writes: None,
                 });
                 for step in &self.steps {
-                    record(&mut pass, step);
+                    record(&mut pass, &step.dispatches);
                 }
             }
         }
@@ -392,7 +430,8 @@ impl GpuExecutor {
         queue.submit([encoder.finish()]);
 
         let mut to_map: Vec<&wgpu::Buffer> = self.readback.iter().flat_map(|(_, b)| b).collect();
-        if let Some(timer) = self.timer.as_ref().filter(|_| !self.host_timed) {
+        let gpu_timed = !(self.host_timed || self.launch_timing);
+        if let Some(timer) = self.timer.as_ref().filter(|_| gpu_timed) {
             to_map.extend(timer.readback());
         }
         let mapped = map_all(&self.ctx.device, &to_map).await?;
@@ -410,13 +449,16 @@ impl GpuExecutor {
             outputs.push(HostTensor::from_bytes(&d.shape, d.dtype, &bytes));
         }
         if self.timer.is_some() {
-            let (seconds, source) = if self.host_timed {
+            let (seconds, source) = if self.launch_timing {
+                (host_seconds, "host clock a launch")
+            } else if self.host_timed {
                 (host_seconds, "host clock a node (software adapter)")
             } else {
                 let period = self.ctx.queue.get_timestamp_period() as f64;
                 let s = pass_seconds(&mapped[next..], self.steps.len(), period);
                 (s, "gpu timestamps")
             };
+            let mut launches = launch_seconds.into_iter();
             let nodes = self
                 .steps
                 .iter()
@@ -428,6 +470,7 @@ impl GpuExecutor {
                         kind: node.op.kind(),
                         seconds,
                         flops: s.flops,
+                        launches: launches.next().unwrap_or_default(),
                     }
                 })
                 .collect();
@@ -487,8 +530,8 @@ impl std::future::Future for MapWait {
     }
 }
 
-fn record(pass: &mut wgpu::ComputePass<'_>, step: &Step) {
-    for d in &step.dispatches {
+fn record(pass: &mut wgpu::ComputePass<'_>, dispatches: &[Dispatch]) {
+    for d in dispatches {
         pass.set_pipeline(&d.pipeline);
         pass.set_bind_group(0, &d.bind_group, &[]);
         pass.dispatch_workgroups(d.groups.0, d.groups.1, 1);

@@ -290,6 +290,14 @@ impl Executor {
         }
     }
 
+    /// Time every launch of a profile run too (GPU adapters, native builds; see
+    /// [`gpu::GpuExecutor::set_launch_timing`]); the cpu backend has no launches.
+    pub fn set_launch_timing(&mut self, on: bool) {
+        if let Executor::Gpu(e) = self {
+            e.set_launch_timing(on);
+        }
+    }
+
     /// Per-node times of the last run, when measured.
     pub fn profile(&self) -> Option<&profile::Profile> {
         match self {

@@ -9,6 +9,17 @@ pub struct NodeTime {
     pub kind: &'static str,
     pub seconds: f64,
     pub flops: u64,
+    /// Its launches' times by kernel, in first-launch order, when the run timed each
+    /// launch (`GpuExecutor::set_launch_timing`); else empty.
+    pub launches: Vec<LaunchTime>,
+}
+
+/// The launches of one kernel (`shader.wgsl:entry`) within a node.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LaunchTime {
+    pub kernel: String,
+    pub seconds: f64,
+    pub count: usize,
 }
 
 /// Times of every node of one run, in execution order.
@@ -22,6 +33,45 @@ pub struct Profile {
 impl Profile {
     pub fn total_seconds(&self) -> f64 {
         self.nodes.iter().map(|n| n.seconds).sum()
+    }
+
+    /// Adds the times and work of `other`, a profile of the same graph's nodes (e.g.
+    /// the image encoder's for another image).
+    pub fn accumulate(&mut self, other: &Profile) {
+        for (a, n) in self.nodes.iter_mut().zip(&other.nodes) {
+            a.seconds += n.seconds;
+            a.flops += n.flops;
+            for l in &n.launches {
+                match a.launches.iter_mut().find(|m| m.kernel == l.kernel) {
+                    Some(m) => {
+                        m.seconds += l.seconds;
+                        m.count += l.count;
+                    }
+                    None => a.launches.push(l.clone()),
+                }
+            }
+        }
+    }
+
+    /// Every node's launches summed by kernel over the whole profile, the slowest
+    /// first (ties by name): empty unless the run timed each launch.
+    pub fn kernels(&self) -> Vec<LaunchTime> {
+        let mut out: Vec<LaunchTime> = Vec::new();
+        for l in self.nodes.iter().flat_map(|n| &n.launches) {
+            match out.iter_mut().find(|m| m.kernel == l.kernel) {
+                Some(m) => {
+                    m.seconds += l.seconds;
+                    m.count += l.count;
+                }
+                None => out.push(l.clone()),
+            }
+        }
+        out.sort_by(|a, b| {
+            b.seconds
+                .total_cmp(&a.seconds)
+                .then(a.kernel.cmp(&b.kernel))
+        });
+        out
     }
 
     /// A table: node, op, time, share, GFLOP/s.
@@ -161,6 +211,75 @@ mod tests {
         }
     }
 
+    fn node(name: &str, launches: &[(&str, f64, usize)]) -> NodeTime {
+        NodeTime {
+            name: name.into(),
+            kind: "conv2d",
+            seconds: launches.iter().map(|l| l.1).sum(),
+            flops: 10,
+            launches: launches
+                .iter()
+                .map(|&(kernel, seconds, count)| LaunchTime {
+                    kernel: kernel.into(),
+                    seconds,
+                    count,
+                })
+                .collect(),
+        }
+    }
+
+    /// Kernels sum over nodes, slowest first; accumulating a second image's profile
+    /// adds node times, work and launches kernel by kernel.
+    #[test]
+    fn kernels_sum_launches_over_nodes_and_profiles() {
+        let mut p = Profile {
+            nodes: vec![
+                node(
+                    "a",
+                    &[("stage.wgsl:main", 0.5, 1), ("conv.wgsl:k1", 1.0, 2)],
+                ),
+                node("b", &[("conv.wgsl:k1", 2.0, 3)]),
+            ],
+            source: "host clock a launch",
+        };
+        let k = p.kernels();
+        assert_eq!(k.len(), 2);
+        assert_eq!(
+            (k[0].kernel.as_str(), k[0].seconds, k[0].count),
+            ("conv.wgsl:k1", 3.0, 5)
+        );
+        assert_eq!(
+            (k[1].kernel.as_str(), k[1].seconds, k[1].count),
+            ("stage.wgsl:main", 0.5, 1)
+        );
+        let other = Profile {
+            nodes: vec![
+                node(
+                    "a",
+                    &[("stage.wgsl:main", 0.25, 1), ("pool.wgsl:main", 4.0, 1)],
+                ),
+                node("b", &[("conv.wgsl:k1", 1.0, 1)]),
+            ],
+            source: "host clock a launch",
+        };
+        p.accumulate(&other);
+        assert_eq!(p.nodes[0].seconds, 1.5 + 4.25);
+        assert_eq!(p.nodes[1].flops, 20);
+        let k = p.kernels();
+        let got: Vec<_> = k
+            .iter()
+            .map(|l| (l.kernel.as_str(), l.seconds, l.count))
+            .collect();
+        assert_eq!(
+            got,
+            [
+                ("conv.wgsl:k1", 4.0, 6),
+                ("pool.wgsl:main", 4.0, 1),
+                ("stage.wgsl:main", 0.75, 2)
+            ]
+        );
+    }
+
     #[test]
     fn the_table_lists_every_node_and_the_total() {
         let p = Profile {
@@ -169,6 +288,7 @@ mod tests {
                 kind: "conv3d",
                 seconds: 0.002,
                 flops: 4_000_000,
+                launches: Vec::new(),
             }],
             source: "gpu timestamps",
         };

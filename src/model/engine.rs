@@ -479,12 +479,7 @@ impl Engine {
                     if let Some(p) = self.image.profile() {
                         match &mut image_profile {
                             None => image_profile = Some(p.clone()),
-                            Some(acc) => {
-                                for (a, n) in acc.nodes.iter_mut().zip(&p.nodes) {
-                                    a.seconds += n.seconds;
-                                    a.flops += n.flops;
-                                }
-                            }
+                            Some(acc) => acc.accumulate(p),
                         }
                     }
                     if let Some(path) = &view.source {
@@ -596,6 +591,13 @@ impl Engine {
             self.image_cache.pop_front();
         }
         self.image_cache.push_back((path.to_path_buf(), f.clone()));
+    }
+
+    /// Time each launch of the following runs too, into their profile's nodes
+    /// (`Profile::kernels` sums them by kernel): GPU adapters, native builds.
+    pub fn set_launch_timing(&mut self, on: bool) {
+        self.image.set_launch_timing(on);
+        self.scene.set_launch_timing(on);
     }
 
     /// Per-node times of the last `run`: the image encoder's nodes (summed over the
