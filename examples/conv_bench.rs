@@ -2,7 +2,8 @@
 //! IC OC D H W [BLOCK_MIB]` (a 3x3x3 conv, padding 1; D = 1 for a 3x3 2D conv; `K1=1`:
 //! a 1x1 conv), with Winograd on (blocks of BLOCK_MIB MiB) and off, in one process
 //! (`MODES=on`: on only; `NO_SUBGROUPS=1`: the portable kernels; `STRIDE=2`: stride 2,
-//! where Winograd does not apply; `K=7`: a 7x7 (or any odd size) kernel; `RES=1`: with a residual input, as in a ResNet block).
+//! where Winograd does not apply; `K=7`: a 7x7 (or any odd size) kernel; `RES=1`: with a residual input, as in a ResNet block; `LAUNCHES=1`: also the time
+//! of each kernel, every launch timed alone).
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -65,6 +66,7 @@ fn main() {
         let y = g.add("conv", Op::new(conv), &ins).unwrap();
         g.output(y);
         let mut ex = GpuExecutor::new(&ctx, g).expect("executor");
+        ex.set_launch_timing(std::env::var_os("LAUNCHES").is_some());
         let n = ex.dispatch_count();
         let feed: Vec<_> = [Some((xv, &x)), rv.map(|rv| (rv, &r))]
             .into_iter()
@@ -78,5 +80,8 @@ fn main() {
             "winograd {on}: {:.1} ms, node {node_ms:.1} ms ({n} dispatches)",
             t.elapsed().as_secs_f64() * 1e3
         );
+        for k in ex.profile().map(|p| p.kernels()).unwrap_or_default() {
+            println!("  {} {:.1} ms x{}", k.kernel, k.seconds * 1e3, k.count);
+        }
     }
 }

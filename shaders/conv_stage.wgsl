@@ -3,7 +3,9 @@
 // the 4 inputs of output column s (4 consecutive outputs of one row, as conv_tiled's
 // `position` counts them; zero past the row's end) of input channel ic0 + ci, any
 // stride. The products then read each input once a block of 16 output channels by a
-// texel fetch instead of a storage load.
+// texel fetch instead of a storage load. With FLAT_OUT (a strided 1x1 conv whose
+// products run on the output positions flattened into one row) column s is output
+// positions 4 s .. 4 s + 3 of that row, each mapped back to its (z, y, x) and input.
 #include "common.wgsl"
 #include "conv_geom.wgsl"
 #dtype XT 1
@@ -18,6 +20,7 @@ struct Params {
 @group(0) @binding(0) var<uniform> params: Params;
 @group(0) @binding(1) var<storage, read> x: array<XT>;
 @group(0) @binding(2) var staged: texture_storage_2d<rgba32float, write>;
+override FLAT_OUT: bool = false;
 
 @compute @workgroup_size(WG)
 fn main(th: Thread) {
@@ -26,6 +29,20 @@ fn main(th: Thread) {
     let g = params.g;
     let ci = i / params.ns;
     let s = params.s0 + i % params.ns;
+    if (FLAT_OUT) {
+        let n = g.od * g.oh * g.ow;
+        var v = vec4<f32>(0.0);
+        for (var j = 0u; j < 4u; j++) {
+            let o = s * 4u + j;
+            let oz = o / (g.oh * g.ow);
+            let oy = (o / g.ow) % g.oh;
+            let ox = o % g.ow;
+            let at = (((params.ic0 + ci) * g.id + oz * g.sd) * g.ih + oy * g.sh) * g.iw + ox * g.sw;
+            if (o < n) { v[j] = f32(x[at]); }
+        }
+        textureStore(staged, scratch_at(i), v);
+        return;
+    }
     let owb = (g.ow + 3u) / 4u;
     let xb = s % owb;
     let r = s / owb;

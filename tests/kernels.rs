@@ -368,6 +368,10 @@ fn staged_pointwise_conv_in_ranges_of_positions() {
         (12, 20, vec![7, 9], 1, true),
         (8, 33, vec![9, 13], 2, false),
         (5, 17, vec![5, 7, 11], 2, true),
+        // Strided with odd rows: 4 x 7 = 28 outputs run flattened (whole vec4s),
+        // 3 x 13 = 39 row by row.
+        (6, 18, vec![7, 13], 2, true),
+        (9, 16, vec![5, 25], 2, true),
         (64, 16, vec![3, 5, 7], 1, false),
         // Over the uniform array's 1024 channels: two chunks, the second adding onto
         // the output (63 positions: each channel's row starts elsewhere in a vec4).
@@ -384,13 +388,15 @@ fn staged_pointwise_conv_in_ranges_of_positions() {
         if residual {
             ins.push(random_tensor(&yshape, 51));
         }
-        // Output columns: 4 outputs of one row each; stride 1 runs on the positions
-        // flattened into one row.
-        let rows: usize = out[..out.len() - 1].iter().product();
-        let columns = if stride == 1 {
-            (rows * out[out.len() - 1]).div_ceil(4)
+        // Output columns: 4 outputs of one row each. Stride 1 runs on the positions
+        // flattened into one row, and so does a strided conv whose rows are no
+        // multiple of 4 but whose positions are.
+        let (n, last) = (out.iter().product::<usize>(), out[out.len() - 1]);
+        let flat = stride == 1 || (!last.is_multiple_of(4) && n.is_multiple_of(4));
+        let columns = if flat {
+            n.div_ceil(4)
         } else {
-            rows * out[out.len() - 1].div_ceil(4)
+            n / last * last.div_ceil(4)
         };
         for (texels, dtype) in [
             (ic * 5, DType::F32),

@@ -274,28 +274,37 @@ impl Conv {
         y: &TensorDesc,
         scratch_desc: Option<&TensorDesc>,
     ) -> Launches {
+        // 1x1: the input staged in the scratch texture by columns (below); any other
+        // window: its input channels by kernel taps or as they lie, in chunks the
+        // texture holds.
+        let tex = entry == "main_k1" && staging();
+        // A strided 1x1 conv staged by columns whose output rows are no multiple of 4
+        // but whose positions are runs on them flattened too (`flat_out`): the staging
+        // maps each to its input (conv_stage.wgsl FLAT_OUT) and the products store
+        // whole vec4s (OUT4), not one output at a time. `full`'s layer3.0 downsample
+        // (512 -> 1024, 24 x 77 outputs): 140-164 -> 120-127 ms. With SHIFT4 instead
+        // (layer2.0's, 47 x 153) it measured no faster and is not used.
+        let flat_out = tex && !flat && !out4 && g.positions().is_multiple_of(4);
+        let unflattened = *g;
         // A 1x1 stride-1 conv sees the spatial axes as one.
         let flattened;
-        let g = if flat {
-            let n = g.positions();
+        let (g, out4) = if flat || flat_out {
+            let n: usize = g.o.iter().product();
             flattened = Geom {
                 i: [1, 1, n],
                 o: [1, 1, n],
+                s: [1; 3],
                 ..*g
             };
-            &flattened
+            (&flattened, n.is_multiple_of(4))
         } else {
-            g
+            (g, out4)
         };
         let positions = g.o[0] * g.o[1] * g.o[2].div_ceil(4);
         let per_block = positions.next_multiple_of(WORKGROUP_SIZE as usize);
         // An f16 output keeps one block's partial sums in the f32 scratch (output 1).
         let partial = self.out == DType::F16;
         let scratch = Bind::output_or_unused(partial, 1, 0);
-        // 1x1: the input staged in the scratch texture by columns (below); any other
-        // window: its input channels by kernel taps or as they lie, in chunks the
-        // texture holds.
-        let tex = entry == "main_k1" && staging();
         let (window, max_chunk) = match self.window_staging(g, entry, aligned, partial) {
             Some((how, chunk)) => (how, Some(chunk)),
             None => (Staged::No, None),
@@ -362,7 +371,8 @@ impl Conv {
                 for (st, weights) in steps.iter().zip(&weights) {
                     let st = *st;
                     if tex && staged != Some((st.part, st.ic0)) {
-                        out.push(self.stage_launch(g, &st, range));
+                        let sg = if flat_out { &unflattened } else { g };
+                        out.push(self.stage_launch(sg, &st, range, flat_out));
                         staged = Some((st.part, st.ic0));
                     }
                     if max_chunk.is_some() && staged != Some((st.part, st.ic0)) {
@@ -376,7 +386,7 @@ impl Conv {
                     out.push(self.tiled_launch(
                         g,
                         entry,
-                        [aligned, out4, flat && !out4],
+                        [aligned, out4, (flat || flat_out) && !out4],
                         (po, ocs),
                         &st,
                         weights,
@@ -467,8 +477,15 @@ impl Conv {
     }
 
     /// conv_stage.wgsl: the input channels of step `st` at the positions `range`
-    /// into the scratch texture.
-    fn stage_launch(&self, g: &Geom, st: &TiledStep, range: &Range<usize>) -> Launch {
+    /// into the scratch texture; `flat_out`: columns of the flattened output positions
+    /// of a strided conv of geometry `g`.
+    fn stage_launch(
+        &self,
+        g: &Geom,
+        st: &TiledStep,
+        range: &Range<usize>,
+        flat_out: bool,
+    ) -> Launch {
         let params = StageParams {
             g: conv_geom(g, st.ics, g.oc),
             ic0: st.ic0 as u32,
@@ -485,6 +502,7 @@ impl Conv {
                 texels: (st.ics * range.len()) as u64,
                 write: true,
             })
+            .constant("FLAT_OUT", flat_out as u8 as f64)
             .threads((st.ics * range.len()) as u64)
     }
 
