@@ -51,6 +51,10 @@ override NV: u32 = BX * BY * BZ;
 // fetches a texel with one vector gather where a storage load loops over the lanes.
 @group(0) @binding(10) var feats_t: texture_2d<f32>;
 override TEX: bool = false;
+// With TEX4 (channels a multiple of 4) the slab is staged four channels a texel
+// (stage_rows.wgsl `channels`): texel (voxel l of the slab) * CH / 4 + c4 holds
+// channels 4 c4 .. 4 c4 + 3, so one fetch serves four channels of a tap.
+override TEX4: bool = false;
 
 fn hw_at(i: u32) -> f32 { return hw[i >> 2u][i & 3u]; }
 fn lin_w(i: u32) -> f32 { return hw_at(i); }
@@ -86,6 +90,12 @@ fn sh(d: vec3<f32>, degree: u32, out: ptr<function, array<f32, 16>>) {
             (*out)[15] = -0.5900435899266435 * x * (xx - 3.0 * yy);
         }
     }
+}
+
+// TEX4: channels 4 c4 .. 4 c4 + 3 at (i, j, k).
+fn at4(c4: u32, i: u32, j: u32, k: u32) -> vec4<f32> {
+    let l = ((i - params.fx0) * params.y + j) * params.z + k;
+    return textureLoad(feats_t, scratch_at(l * (CH / 4u) + c4), 0);
 }
 
 fn at(c: u32, i: u32, j: u32, k: u32) -> f32 {
@@ -162,7 +172,35 @@ fn main(th: Thread) {
     var h: array<f32, MAX_HV>;
     var sum: array<f32, MAX_V>;
     for (var v = 0u; v < NV; v++) { sum[v] = 0.0; }
-    for (var c = 0u; c < CH; c++) {
+    // TEX4: four channels a fetch, each channel's sample and sum as below.
+    for (var c4 = 0u; c4 < select(0u, CH / 4u, TEX4); c4++) {
+        let t000 = at4(c4, ax0.i0, ay0.i0, az0.i0);
+        let t001 = at4(c4, ax0.i0, ay0.i0, az0.i1);
+        let t010 = at4(c4, ax0.i0, ay0.i1, az0.i0);
+        let t011 = at4(c4, ax0.i0, ay0.i1, az0.i1);
+        let t100 = at4(c4, ax0.i1, ay0.i0, az0.i0);
+        let t101 = at4(c4, ax0.i1, ay0.i0, az0.i1);
+        let t110 = at4(c4, ax0.i1, ay0.i1, az0.i0);
+        let t111 = at4(c4, ax0.i1, ay0.i1, az0.i1);
+        for (var v = 0u; v < NV; v++) {
+            let l = lw[v];
+            let v00 = mix(t000, t001, l.z);
+            let v01 = mix(t010, t011, l.z);
+            let v10 = mix(t100, t101, l.z);
+            let v11 = mix(t110, t111, l.z);
+            let hv = mix(mix(v00, v01, l.y), mix(v10, v11, l.y), l.x);
+            let c = v * CH + c4 * 4u;
+            h[c] = hv.x;
+            h[c + 1u] = hv.y;
+            h[c + 2u] = hv.z;
+            h[c + 3u] = hv.w;
+            sum[v] += hv.x;
+            sum[v] += hv.y;
+            sum[v] += hv.z;
+            sum[v] += hv.w;
+        }
+    }
+    for (var c = 0u; c < select(CH, 0u, TEX4); c++) {
         let t000 = at(c, ax0.i0, ay0.i0, az0.i0);
         let t001 = at(c, ax0.i0, ay0.i0, az0.i1);
         let t010 = at(c, ax0.i0, ay0.i1, az0.i0);

@@ -17,7 +17,8 @@ use bytemuck::{Pod, Zeroable};
 use super::contract::{InputDtype, InputMeta, Launches, OpKernel, OutputMeta};
 use super::gaussian::GAUSSIAN_LEN;
 use super::launch::{
-    const_f32, stage_rows, Bind, DeviceCaps, Launch, TensorDesc, STAGE_TEXELS, UNIFORM_ARRAY_FLOATS,
+    const_f32, stage_row_quads, stage_rows, Bind, DeviceCaps, Launch, TensorDesc, STAGE_TEXELS,
+    UNIFORM_ARRAY_FLOATS,
 };
 use super::sh::{rotation, sh_basis_into};
 use super::upsample::{blend, source};
@@ -274,6 +275,10 @@ impl HeadSplat {
                 write: false,
             })
             .constant("TEX", texels.is_some() as u8 as f64)
+            .constant(
+                "TEX4",
+                (texels.is_some() && f[0].is_multiple_of(4)) as u8 as f64,
+            )
             .threads((nb[0] * nb[1] * nb[2]) as u64)
     }
 
@@ -561,7 +566,13 @@ impl OpKernel for HeadSplat {
                 ..params
             };
             let yz = f[2] * f[3];
-            let (stage, texels) = stage_rows(0, 0, [f[0], sx * yz, f[1] * yz, fx0 * yz]);
+            // Four channels a texel where the channels come in fours (TEX4).
+            let rows = [f[0], sx * yz, f[1] * yz, fx0 * yz];
+            let (stage, texels) = if f[0].is_multiple_of(4) {
+                stage_row_quads(0, 0, rows)
+            } else {
+                stage_rows(0, 0, rows)
+            };
             launches.push(stage);
             launches.push(self.main_launch(&p, f, &blocks, &hw, Some(texels)));
         }

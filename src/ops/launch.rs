@@ -182,6 +182,32 @@ pub fn stage_rows(
     (launch, texels)
 }
 
+/// [`stage_rows`] four rows at a time (stage_rows.wgsl `channels`): texel `t` holds
+/// element `t / (rows / 4)` of rows `4 g .. 4 g + 3`, `g = t % (rows / 4)`; `rows` a
+/// multiple of 4.
+pub fn stage_row_quads(
+    input: usize,
+    part: usize,
+    [rows, len, stride, src0]: [usize; 4],
+) -> (Launch, u64) {
+    debug_assert!(rows.is_multiple_of(4));
+    let params = StageRowsParams {
+        rows: rows as u32,
+        len: len as u32,
+        stride: stride as u32,
+        src0: src0 as u32,
+    };
+    let texels = (rows / 4 * len) as u64;
+    let launch = Launch::new("stage_rows.wgsl", "channels", &params)
+        .bind(Bind::Input { input, part })
+        .bind(Bind::Scratch {
+            texels,
+            write: true,
+        })
+        .threads(texels);
+    (launch, texels)
+}
+
 /// Texels per row of the scratch texture ([`Bind::Scratch`]); a power of two, so that
 /// the kernels find a texel's row and column by shift and mask (`SCRATCH_SHIFT` in
 /// common.wgsl), and within WebGPU's guaranteed 2D texture size of 8192.
