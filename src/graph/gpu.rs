@@ -351,7 +351,8 @@ impl GpuExecutor {
         let mut launch_seconds: Vec<Vec<LaunchTime>> = Vec::new();
         match &self.timer {
             Some(_) if self.host_timed || self.launch_timing => {
-                // A software adapter: one submission a node, timed on the host.
+                // A software adapter: one submission a node (with launch timing, one a
+                // launch, on any adapter), timed on the host.
                 // lavapipe's timestamps come out wrong once a kernel has used a texture
                 // (the scratch texture): the passes of other nodes then read as taking
                 // no time. On a CPU adapter the host clock around a submission and its
