@@ -129,6 +129,12 @@ pub fn x_slabs(
     Some(slabs)
 }
 
+/// Whether head.wgsl reads F_fused's staged slab four channels a texel (`TEX4`,
+/// [`stage_row_quads`]): where its `channels` come in fours.
+fn quads(channels: usize) -> bool {
+    channels.is_multiple_of(4)
+}
+
 /// One output x-plane's results: labels `[Yo * Zo]`, logits `[N, Yo * Zo]`.
 struct PlaneOut {
     labels: Vec<u32>,
@@ -275,10 +281,7 @@ impl HeadSplat {
                 write: false,
             })
             .constant("TEX", texels.is_some() as u8 as f64)
-            .constant(
-                "TEX4",
-                (texels.is_some() && f[0].is_multiple_of(4)) as u8 as f64,
-            )
+            .constant("TEX4", (texels.is_some() && quads(f[0])) as u8 as f64)
             .threads((nb[0] * nb[1] * nb[2]) as u64)
     }
 
@@ -568,7 +571,7 @@ impl OpKernel for HeadSplat {
             let yz = f[2] * f[3];
             // Four channels a texel where the channels come in fours (TEX4).
             let rows = [f[0], sx * yz, f[1] * yz, fx0 * yz];
-            let (stage, texels) = if f[0].is_multiple_of(4) {
+            let (stage, texels) = if quads(f[0]) {
                 stage_row_quads(0, 0, rows)
             } else {
                 stage_rows(0, 0, rows)

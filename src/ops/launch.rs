@@ -160,7 +160,20 @@ struct StageRowsParams {
 /// A launch of shaders/stage_rows.wgsl: `rows` runs of `len` values of part `part` of
 /// input `input`, `stride` apart from value `src0`, into the scratch texture as they
 /// lie (4 values a texel, rows one after another); with the texels it fills.
-pub fn stage_rows(
+pub fn stage_rows(input: usize, part: usize, rows: [usize; 4]) -> (Launch, u64) {
+    stage_rows_entry("main", input, part, rows)
+}
+
+/// [`stage_rows`] four rows at a time (stage_rows.wgsl `channels`): texel `t` holds
+/// element `t / (rows / 4)` of rows `4 g .. 4 g + 3`, `g = t % (rows / 4)`; `rows` a
+/// multiple of 4 (the same texels as [`stage_rows`]).
+pub fn stage_row_quads(input: usize, part: usize, rows: [usize; 4]) -> (Launch, u64) {
+    debug_assert!(rows[0].is_multiple_of(4));
+    stage_rows_entry("channels", input, part, rows)
+}
+
+fn stage_rows_entry(
+    entry: &'static str,
     input: usize,
     part: usize,
     [rows, len, stride, src0]: [usize; 4],
@@ -172,33 +185,7 @@ pub fn stage_rows(
         src0: src0 as u32,
     };
     let texels = (rows * len).div_ceil(4) as u64;
-    let launch = Launch::new("stage_rows.wgsl", "main", &params)
-        .bind(Bind::Input { input, part })
-        .bind(Bind::Scratch {
-            texels,
-            write: true,
-        })
-        .threads(texels);
-    (launch, texels)
-}
-
-/// [`stage_rows`] four rows at a time (stage_rows.wgsl `channels`): texel `t` holds
-/// element `t / (rows / 4)` of rows `4 g .. 4 g + 3`, `g = t % (rows / 4)`; `rows` a
-/// multiple of 4.
-pub fn stage_row_quads(
-    input: usize,
-    part: usize,
-    [rows, len, stride, src0]: [usize; 4],
-) -> (Launch, u64) {
-    debug_assert!(rows.is_multiple_of(4));
-    let params = StageRowsParams {
-        rows: rows as u32,
-        len: len as u32,
-        stride: stride as u32,
-        src0: src0 as u32,
-    };
-    let texels = (rows / 4 * len) as u64;
-    let launch = Launch::new("stage_rows.wgsl", "channels", &params)
+    let launch = Launch::new("stage_rows.wgsl", entry, &params)
         .bind(Bind::Input { input, part })
         .bind(Bind::Scratch {
             texels,
