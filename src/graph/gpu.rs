@@ -11,7 +11,7 @@ use std::sync::{Arc, Mutex};
 use super::bind::{Binder, Buffers, ScratchTexture, SlotArena};
 use super::dispatch::{self, DeviceLimits};
 use super::planner::{self, MemoryPlan};
-use super::profile::{pass_seconds, GpuTimer, LaunchTime, NodeTime, Profile};
+use super::profile::{add_launches, pass_seconds, GpuTimer, LaunchTime, NodeTime, Profile};
 use super::storage::{self, part_of};
 use super::{Graph, GraphError, ValueId};
 use crate::gpu::{GpuContext, GpuError};
@@ -386,18 +386,12 @@ impl GpuExecutor {
                     }
                     let mut launches: Vec<LaunchTime> = Vec::new();
                     for d in &step.dispatches {
-                        let seconds = submit(name, std::slice::from_ref(d))?;
-                        match launches.iter_mut().find(|l| l.kernel == d.kernel) {
-                            Some(l) => {
-                                l.seconds += seconds;
-                                l.count += 1;
-                            }
-                            None => launches.push(LaunchTime {
-                                kernel: d.kernel.clone(),
-                                seconds,
-                                count: 1,
-                            }),
-                        }
+                        let one = LaunchTime {
+                            kernel: d.kernel.clone(),
+                            seconds: submit(name, std::slice::from_ref(d))?,
+                            count: 1,
+                        };
+                        add_launches(&mut launches, &one);
                     }
                     host_seconds.push(launches.iter().map(|l| l.seconds).sum());
                     launch_seconds.push(launches);

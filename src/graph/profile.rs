@@ -30,6 +30,17 @@ pub struct Profile {
     pub source: &'static str,
 }
 
+/// Adds `l` to its kernel's entry of `list`, or appends it (first-launch order).
+pub fn add_launches(list: &mut Vec<LaunchTime>, l: &LaunchTime) {
+    match list.iter_mut().find(|m| m.kernel == l.kernel) {
+        Some(m) => {
+            m.seconds += l.seconds;
+            m.count += l.count;
+        }
+        None => list.push(l.clone()),
+    }
+}
+
 impl Profile {
     pub fn total_seconds(&self) -> f64 {
         self.nodes.iter().map(|n| n.seconds).sum()
@@ -42,13 +53,7 @@ impl Profile {
             a.seconds += n.seconds;
             a.flops += n.flops;
             for l in &n.launches {
-                match a.launches.iter_mut().find(|m| m.kernel == l.kernel) {
-                    Some(m) => {
-                        m.seconds += l.seconds;
-                        m.count += l.count;
-                    }
-                    None => a.launches.push(l.clone()),
-                }
+                add_launches(&mut a.launches, l);
             }
         }
     }
@@ -58,13 +63,7 @@ impl Profile {
     pub fn kernels(&self) -> Vec<LaunchTime> {
         let mut out: Vec<LaunchTime> = Vec::new();
         for l in self.nodes.iter().flat_map(|n| &n.launches) {
-            match out.iter_mut().find(|m| m.kernel == l.kernel) {
-                Some(m) => {
-                    m.seconds += l.seconds;
-                    m.count += l.count;
-                }
-                None => out.push(l.clone()),
-            }
+            add_launches(&mut out, l);
         }
         out.sort_by(|a, b| {
             b.seconds
