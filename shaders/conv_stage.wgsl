@@ -22,6 +22,12 @@ struct Params {
 @group(0) @binding(2) var staged: texture_storage_2d<rgba32float, write>;
 override FLAT_OUT: bool = false;
 
+// Input element of output (oz, oy, ox) in the chunk's channel ic0 + ci (1x1 kernel).
+fn input_index(ci: u32, oz: u32, oy: u32, ox: u32) -> u32 {
+    let g = params.g;
+    return (((params.ic0 + ci) * g.id + oz * g.sd) * g.ih + oy * g.sh) * g.iw + ox * g.sw;
+}
+
 @compute @workgroup_size(WG)
 fn main(th: Thread) {
     let i = thread_id(th);
@@ -37,8 +43,7 @@ fn main(th: Thread) {
             let oz = o / (g.oh * g.ow);
             let oy = (o / g.ow) % g.oh;
             let ox = o % g.ow;
-            let at = (((params.ic0 + ci) * g.id + oz * g.sd) * g.ih + oy * g.sh) * g.iw + ox * g.sw;
-            if (o < n) { v[j] = f32(x[at]); }
+            if (o < n) { v[j] = f32(x[input_index(ci, oz, oy, ox)]); }
         }
         textureStore(staged, scratch_at(i), v);
         return;
@@ -46,11 +51,10 @@ fn main(th: Thread) {
     let owb = (g.ow + 3u) / 4u;
     let xb = s % owb;
     let r = s / owb;
-    let row = (((params.ic0 + ci) * g.id + (r / g.oh) * g.sd) * g.ih + (r % g.oh) * g.sh) * g.iw;
     var v = vec4<f32>(0.0);
     for (var j = 0u; j < 4u; j++) {
         let ox = xb * 4u + j;
-        if (ox < g.ow) { v[j] = f32(x[row + ox * g.sw]); }
+        if (ox < g.ow) { v[j] = f32(x[input_index(ci, r / g.oh, r % g.oh, ox)]); }
     }
     textureStore(staged, scratch_at(i), v);
 }

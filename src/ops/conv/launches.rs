@@ -285,11 +285,11 @@ impl Conv {
         // (512 -> 1024, 24 x 77 outputs): 140-164 -> 120-127 ms. With SHIFT4 instead
         // (layer2.0's, 47 x 153) it measured no faster and is not used.
         let flat_out = tex && !flat && !out4 && g.positions().is_multiple_of(4);
-        let unflattened = *g;
+        let unflattened = g;
         // A 1x1 stride-1 conv sees the spatial axes as one.
         let flattened;
         let (g, out4) = if flat || flat_out {
-            let n: usize = g.o.iter().product();
+            let n = g.positions();
             flattened = Geom {
                 i: [1, 1, n],
                 o: [1, 1, n],
@@ -371,7 +371,7 @@ impl Conv {
                 for (st, weights) in steps.iter().zip(&weights) {
                     let st = *st;
                     if tex && staged != Some((st.part, st.ic0)) {
-                        let sg = if flat_out { &unflattened } else { g };
+                        let sg = if flat_out { unflattened } else { g };
                         out.push(self.stage_launch(sg, &st, range, flat_out));
                         staged = Some((st.part, st.ic0));
                     }
