@@ -8,6 +8,7 @@ use crate::graph::{Graph, GraphError, ValueId};
 use crate::ops::conv::Conv;
 use crate::ops::elementwise::{BinaryOp, ChannelAffine, UnaryOp};
 use crate::ops::gather::GatherColumns;
+use crate::ops::head::HeadSplat;
 use crate::ops::matmul::Linear;
 use crate::ops::pool::MaxAxis;
 use crate::ops::pool::MaxPool2d;
@@ -33,6 +34,48 @@ pub fn random_values(n: usize, seed: u64) -> Vec<f32> {
 
 pub fn random_tensor(shape: &[usize], seed: u64) -> HostTensor {
     HostTensor::f32(shape, random_values(shape.iter().product(), seed))
+}
+
+/// A fused voxel head (20 classes, SH degree 1) with random weights, and its random
+/// inputs `[F_fused [c, dims], Gaussians [k, 11], F_exp [k, 80]]`, for tests and
+/// benchmarks: Gaussian means `centre + spread * r` per axis (`r` in -1..1), scales
+/// 0.2..1, unit quaternions, opacities 0.1..0.9. Both outputs' logits are kept.
+pub fn random_head(
+    c: usize,
+    dims: [usize; 3],
+    k: usize,
+    [centre, spread]: [[f32; 3]; 2],
+    upsample: usize,
+    stage_floats: usize,
+) -> (HeadSplat, Vec<HostTensor>) {
+    let n = 20;
+    let f = random_tensor(&[c, dims[0], dims[1], dims[2]], 12);
+    let r = random_values(k * 11, 13);
+    let mut g = Vec::new();
+    for i in 0..k {
+        let q = &r[i * 11 + 6..i * 11 + 10];
+        let norm = q.iter().map(|v| v * v).sum::<f32>().sqrt();
+        g.extend((0..3).map(|j| centre[j] + spread[j] * r[i * 11 + j]));
+        g.extend((3..6).map(|j| 0.6 + 0.4 * r[i * 11 + j]));
+        g.extend(q.iter().map(|v| v / norm));
+        g.push(0.5 + 0.4 * r[i * 11 + 10]);
+    }
+    let gauss = HostTensor::f32(&[k, 11], g);
+    let f_exp = random_tensor(&[k, n * 4], 14);
+    let head = HeadSplat {
+        upsample,
+        sh_degree: 1,
+        classes: n,
+        norm_weight: random_values(c, 15),
+        norm_bias: random_values(c, 16),
+        eps: 1e-5,
+        linear_weight: Arc::new(random_values(n * c, 17)),
+        linear_bias: random_values(n, 18),
+        with_gaussians: true,
+        keep_logits: true,
+        stage_floats,
+    };
+    (head, vec![f, gauss, f_exp])
 }
 
 /// The self-check graph and its inputs: an image path (conv2d 7x7/2, maxpool, 1x1)

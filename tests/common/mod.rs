@@ -243,38 +243,14 @@ pub fn head_case_staged(
     upsample: usize,
     stage_floats: usize,
 ) -> (Op, Vec<HostTensor>) {
-    use sphere::ops::head::HeadSplat;
-    use sphere::selfcheck::{random_tensor, random_values};
-    let n = 20;
-    let f = random_tensor(&[c, 9, 7, 4], 12);
-    let r = random_values(k * 11, 13);
-    let mut g = Vec::new();
-    for i in 0..k {
-        let q = &r[i * 11 + 6..i * 11 + 10];
-        let norm = q.iter().map(|v| v * v).sum::<f32>().sqrt();
-        g.extend([
-            4.5 + spread[0] * r[i * 11],
-            3.5 + spread[1] * r[i * 11 + 1],
-            2.0 + spread[2] * r[i * 11 + 2],
-        ]);
-        g.extend((3..6).map(|j| 0.6 + 0.4 * r[i * 11 + j]));
-        g.extend(q.iter().map(|v| v / norm));
-        g.push(0.5 + 0.4 * r[i * 11 + 10]);
-    }
-    let gauss = HostTensor::f32(&[k, 11], g);
-    let f_exp = random_tensor(&[k, n * 4], 14);
-    let head = HeadSplat {
+    // The features' grid is 9 x 7 x 4; the Gaussians centre on (4.5, 3.5, 2.0).
+    let (head, ins) = sphere::selfcheck::random_head(
+        c,
+        [9, 7, 4],
+        k,
+        [[4.5, 3.5, 2.0], spread],
         upsample,
-        sh_degree: 1,
-        classes: n,
-        norm_weight: random_values(c, 15),
-        norm_bias: random_values(c, 16),
-        eps: 1e-5,
-        linear_weight: Arc::new(random_values(n * c, 17)),
-        linear_bias: random_values(n, 18),
-        with_gaussians: true,
-        keep_logits: true,
         stage_floats,
-    };
-    (Op::new(head), vec![f, gauss, f_exp])
+    );
+    (Op::new(head), ins)
 }
