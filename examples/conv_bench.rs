@@ -2,8 +2,9 @@
 //! IC OC D H W [BLOCK_MIB]` (a 3x3x3 conv, padding 1; D = 1 for a 3x3 2D conv; `K1=1`:
 //! a 1x1 conv), with Winograd on (blocks of BLOCK_MIB MiB) and off, in one process
 //! (`MODES=on`: on only; `NO_SUBGROUPS=1`: the portable kernels; `STRIDE=2`: stride 2,
-//! where Winograd does not apply; `K=7`: a 7x7 (or any odd size) kernel; `RES=1`: with a residual input, as in a ResNet block; `LAUNCHES=1`: also the time
-//! of each kernel, every launch timed alone).
+//! where Winograd does not apply; `K=7`: a 7x7 (or any odd size) kernel; `RES=1`: with
+//! a residual input, as in a ResNet block; `LAUNCHES=1`: also the time of each kernel,
+//! every launch timed alone).
 use std::sync::Arc;
 use std::time::Instant;
 
