@@ -31,7 +31,7 @@ fn main() {
     let graphs = model_graphs(&cfg, &weights, options).expect("graphs");
     let mut plans = Vec::new();
     let mut weight_bytes = 0;
-    let mut scratch_texels = 0;
+    let mut scratch_texels: [Option<u64>; 2] = [None; 2];
     for (name, graph) in [("image", &graphs.image), ("scene", &graphs.scene)] {
         let order = graph.topo_order().unwrap();
         let mut descs = storage::describe(graph, 128 << 20).unwrap();
@@ -51,7 +51,9 @@ fn main() {
             print_peak(graph, &order, &plan);
         }
         let (consts, texels) = const_bytes(graph, &order, &descs);
-        scratch_texels = scratch_texels.max(texels);
+        for (most, t) in scratch_texels.iter_mut().zip(texels) {
+            *most = (*most).max(t);
+        }
         weight_bytes += consts.iter().map(|c| c.0).sum::<u64>();
         let top: Vec<String> = consts
             .iter()
@@ -62,12 +64,16 @@ fn main() {
         plans.push(plan);
     }
     let shared = planner::share(&plans.iter().collect::<Vec<_>>());
-    // The executor's scratch texture (Bind::Scratch), whole rows of SCRATCH_WIDTH texels.
-    let scratch = scratch_texels.next_multiple_of(SCRATCH_WIDTH) * 16;
+    // The executor's scratch textures (Bind::Scratch), whole rows of SCRATCH_WIDTH texels.
+    let scratch: u64 = scratch_texels
+        .iter()
+        .flatten()
+        .map(|t| t.div_ceil(SCRATCH_WIDTH).max(1) * SCRATCH_WIDTH * 16)
+        .sum();
     let activations = shared.total() + scratch;
     println!(
         "activations {:.1} MiB (shared by both graphs; {:.1} MiB of them the scratch \
-         texture), weights {:.1} MiB, total {:.1} MiB",
+         textures), weights {:.1} MiB, total {:.1} MiB",
         activations as f64 / MIB,
         scratch as f64 / MIB,
         weight_bytes as f64 / MIB,
@@ -113,7 +119,7 @@ fn const_bytes(
     graph: &Graph,
     order: &[usize],
     descs: &[sphere::ops::launch::TensorDesc],
-) -> (Vec<(u64, String)>, u64) {
+) -> (Vec<(u64, String)>, [Option<u64>; 2]) {
     let limits = DeviceLimits {
         caps: DeviceCaps::with_subgroups(8),
         max_workgroups: 65535,
@@ -144,6 +150,6 @@ fn const_bytes(
         .sum();
     per.push((graph_consts, "(graph constants)".into()));
     per.sort_by_key(|p| std::cmp::Reverse(p.0));
-    let texels = dispatch::scratch_texels(&steps).unwrap_or(0);
+    let texels = dispatch::scratch_texels(&steps);
     (per, texels)
 }

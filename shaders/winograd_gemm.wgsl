@@ -1,11 +1,11 @@
 // The products of a Winograd convolution on subgroups (src/ops/conv/winograd_gpu.rs):
-// M[ξ, oc, t] (+)= Σ_ic U[ξ, oc, ic] V[ξ, ic, t] for the tiles of one block, shaped as
+// M[ξ, oc, t] = Σ_ic U[ξ, oc, ic] V[ξ, ic, t] for the tiles of one block, shaped as
 // conv_tiled.wgsl's 1x1 kernel. A launch covers `blocks` consecutive (ξ, block of 16
-// output channels) pairs from `pair0` over input channels `ic0..ic0 + ics`; every
-// pair has `per_block` threads, a multiple of the subgroup size (a workgroup may serve
-// several pairs, a subgroup serves one), each thread its 16 channels x 4 tiles (one
-// vec4 of V a step). The weights of the launch's pairs are the uniform array `w`,
-// [pair, ics, 16]; later input-channel chunks add onto M.
+// output channels) pairs from `pair0` over all input channels; every pair has
+// `per_block` threads, a multiple of the subgroup size (a workgroup may serve several
+// pairs, a subgroup serves one), each thread its 16 channels x 4 tiles (one vec4 of V
+// a step). The weights of the launch's pairs are the uniform array `w`, [pair, ic, 16]
+// (the op runs winograd_gemm4.wgsl where they do not fit).
 #include "common.wgsl"
 #include "conv_acc.wgsl"
 
@@ -15,22 +15,22 @@ struct Params {
     ic: u32, oc: u32, stride4: u32, n4: u32,
     // First pair, output-channel blocks per ξ, pairs in this launch, threads per pair.
     pair0: u32, n_ob: u32, blocks: u32, per_block: u32,
-    ic0: u32, ics: u32, accumulate: u32, pad0: u32,
 }
 
 // The Params words, read through `uniform_words` (common.wgsl): see there why.
-@group(0) @binding(0) var<uniform> words: array<vec4<u32>, 3>;
+@group(0) @binding(0) var<uniform> words: array<vec4<u32>, 2>;
 // V [ξ, ic, stride4] in the executor's scratch texture (Bind::Scratch): on llvmpipe a
 // texel fetch is one vector gather where a storage load loops over the lanes.
 @group(0) @binding(1) var v: texture_2d<f32>;
 // Binding 2: the uniform weight array `w` (conv_acc.wgsl).
-@group(0) @binding(3) var<storage, read_write> m: array<vec4<f32>>; // [ξ, oc, stride]
+// M [ξ, oc, stride4] in the second scratch texture: the output transform reads it by
+// texel fetches too (3x faster there than storage loads on llvmpipe).
+@group(0) @binding(3) var m: texture_storage_2d<rgba32float, write>;
 
 fn read_params(o: u32) -> Params {
     let a = words[o];
     let b = words[o + 1u];
-    let c = words[o + 2u];
-    return Params(a.x, a.y, a.z, a.w, b.x, b.y, b.z, b.w, c.x, c.y, c.z, c.w);
+    return Params(a.x, a.y, a.z, a.w, b.x, b.y, b.z, b.w);
 }
 
 @compute @workgroup_size(WG)
@@ -48,12 +48,12 @@ fn main(th: Thread, @builtin(subgroup_invocation_id) lane: u32) {
     let xi = pair / params.n_ob;
     let oc0 = (pair % params.n_ob) * 16u;
     var acc = zero_acc();
-    let row0 = (xi * params.ic + params.ic0) * params.stride4 + col;
+    let row0 = xi * params.ic * params.stride4 + col;
     // Four input channels an iteration, as in conv_tiled.wgsl's main_k1 (llvmpipe
     // writes the 64 loop-carried accumulators back under the execution mask at every
     // iteration).
-    let wrow = blk * params.ics;
-    let ics4 = params.ics & ~3u;
+    let wrow = blk * params.ic;
+    let ics4 = params.ic & ~3u;
     for (var ci = 0u; ci < ics4; ci += 4u) {
         let w0 = weights(wrow + ci, lane);
         let w1 = weights(wrow + ci + 1u, lane);
@@ -66,7 +66,7 @@ fn main(th: Thread, @builtin(subgroup_invocation_id) lane: u32) {
         let v3 = textureLoad(v, scratch_at(r + 3u * params.stride4), 0);
         acc = tap(tap(tap(tap(acc, v0, w0.x, w0.y), v1, w1.x, w1.y), v2, w2.x, w2.y), v3, w3.x, w3.y);
     }
-    for (var ci = ics4; ci < params.ics; ci++) {
+    for (var ci = ics4; ci < params.ic; ci++) {
         let wv = weights(wrow + ci, lane);
         acc = tap(acc, textureLoad(v, scratch_at(row0 + ci * params.stride4), 0), wv.x, wv.y);
     }
@@ -76,9 +76,6 @@ fn main(th: Thread, @builtin(subgroup_invocation_id) lane: u32) {
     for (var o = 0u; o < 16u; o++) {
         let oc = oc0 + o;
         if (oc >= params.oc) { break; }
-        let idx = (xi * params.oc + oc) * params.stride4 + col;
-        var val = accs[o];
-        if (params.accumulate != 0u) { val += m[idx]; }
-        m[idx] = val;
+        textureStore(m, scratch_at((xi * params.oc + oc) * params.stride4 + col), accs[o]);
     }
 }

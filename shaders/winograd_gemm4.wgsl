@@ -31,7 +31,8 @@ fn u_at(k: u32) -> vec4<f32> {
     }
     return bitcast<vec4<f32>>(u[k]);
 }
-@group(0) @binding(3) var<storage, read_write> m: array<vec4<f32>>; // [ξ, oc, stride]
+// M [ξ, oc, stride4] in the second scratch texture (winograd_gemm.wgsl).
+@group(0) @binding(3) var m: texture_storage_2d<rgba32float, write>;
 
 @compute @workgroup_size(WG)
 fn main(th: Thread) {
@@ -61,6 +62,6 @@ fn main(th: Thread) {
     for (var r = 0u; r < 4u; r++) {
         let oc = oq * 4u + r;
         if (oc >= params.oc) { break; }
-        m[(xi * params.oc + oc) * params.stride4 + col] = rows[r];
+        textureStore(m, scratch_at((xi * params.oc + oc) * params.stride4 + col), rows[r]);
     }
 }

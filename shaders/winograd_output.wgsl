@@ -24,7 +24,8 @@ struct Params {
 
 // The Params words, read through `uniform_words` (common.wgsl): see there why.
 @group(0) @binding(0) var<uniform> words: array<vec4<u32>, 4>;
-@group(0) @binding(1) var<storage, read> m: array<vec4<f32>>; // [ξ, oc, stride]
+// M [ξ, oc, stride / 4] vec4s in the second scratch texture (Bind::Scratch).
+@group(0) @binding(1) var m: texture_2d<f32>;
 @group(0) @binding(2) var<storage, read> bias: array<f32>;    // this part's channels
 @group(0) @binding(3) var<storage, read> res: array<RT>;      // this part: [ocs, od, oh, ow]
 @group(0) @binding(4) var<storage, read_write> y: array<YT>;
@@ -68,7 +69,7 @@ fn main(th: Thread) {
     var d: array<vec4<f32>, TILE_MAX>;
     let stride4 = p.stride / 4u;
     for (var xi = 0u; xi < AZ * AY * AX; xi++) {
-        d[xi] = m[(xi * p.oc + p.oc0 + o) * stride4 + tl / 4u];
+        d[xi] = textureLoad(m, scratch_at((xi * p.oc + p.oc0 + o) * stride4 + tl / 4u), 0);
     }
 
     // Aᵀ along x (the last axis), y, then z; each line's outputs go to its first

@@ -93,8 +93,8 @@ fn winograd_2d_and_one_tap_axes() {
         (16, 16, [24, 77], 1),
         (120, 3, [5, 8], 1),
         (7, 18, [6, 9], 0),
-        // Over 1024 input channels: the subgroup GEMM's weights come in two chunks of
-        // input channels, the second adding onto M.
+        // Over 1024 input channels: the weights of a (ξ, 16 channels) pair overflow the
+        // subgroup GEMM's uniform array, so the portable GEMM runs even with subgroups.
         (1030, 3, [5, 6], 1),
     ]
     .into_iter()
@@ -240,20 +240,18 @@ fn winograd_with_split_tensors() {
             );
         }
     }
-    // Blocks larger than a binding: a clear error, not a wrong result.
+    // Blocks larger than a binding run: V and M live in the scratch textures, which no
+    // storage-binding limit bounds (a block's V and M are 243 KiB, bindings 32 KiB).
     let (c, dims) = (12, [10, 12, 8]);
-    let ctx = common::small_binding_ctx(32768);
-    let mut g = sphere::Graph::new();
-    let xv = g.input("x", &[c, dims[0], dims[1], dims[2]], DType::F32);
-    let y = g
-        .add("conv", Op::new(conv(c, c, &[3, 3, 3], 1, 76)), &[xv])
-        .unwrap();
-    g.output(y);
-    let err = match sphere::graph::gpu::GpuExecutor::new(&ctx, g) {
-        Ok(_) => panic!("a block's V of 243 KiB cannot be bound in 32 KiB"),
-        Err(e) => e.to_string(),
-    };
-    assert!(err.contains("SPHERE_NO_WINOGRAD"), "{err}");
+    let op = conv(c, c, &[3, 3, 3], 1, 76);
+    let plan = op.gpu_winograd(&[c, dims[0], dims[1], dims[2]]).unwrap();
+    assert!(plan.blocks() == 1 && plan.block * plan.n_xi * c * 4 > 32768);
+    check_on(
+        &common::small_binding_ctx(32768),
+        "a block larger than a binding",
+        &op,
+        &[input(c, &dims, 77)],
+    );
 }
 
 fn half(t: &HostTensor) -> HostTensor {

@@ -12,7 +12,9 @@ use super::planner::MemoryPlan;
 use super::storage::{part_bytes, part_of};
 use super::{Graph, Node, ValueId, ValueKind};
 use crate::gpu::pipelines::Kernel;
-use crate::ops::launch::{uniform_bytes, Bind, Launch, TensorDesc, SCRATCH_WIDTH};
+use crate::ops::launch::{
+    uniform_bytes, Bind, Launch, TensorDesc, SCRATCH_TEXTURES, SCRATCH_WIDTH,
+};
 use crate::ops::{op_err, OpError};
 
 /// Where the data of one part of a value lives.
@@ -44,11 +46,15 @@ fn upload(device: &wgpu::Device, label: &str, bytes: &[u8]) -> wgpu::Buffer {
 
 /// Activation buffers, one per slot of a memory plan, or shared by the plans of
 /// several executors whose runs never overlap ([`super::planner::share`]), and the
-/// scratch texture of their launches ([`Bind::Scratch`]).
+/// scratch textures of their launches ([`Bind::Scratch`], indexed by
+/// [`crate::ops::launch::ScratchTex`]).
 pub struct SlotArena {
     pub buffers: Vec<wgpu::Buffer>,
-    pub scratch: Option<ScratchTexture>,
+    pub scratch: Scratches,
 }
+
+/// The scratch textures of an arena, each where a launch binds it.
+pub type Scratches = [Option<ScratchTexture>; SCRATCH_TEXTURES];
 
 /// The scratch texture: rgba32float, [`SCRATCH_WIDTH`] texels a row.
 pub struct ScratchTexture {
@@ -65,7 +71,9 @@ impl ScratchTexture {
         if rows > max || SCRATCH_WIDTH > max {
             return op_err(format!(
                 "a launch needs a scratch texture of {texels} texels ({rows} rows of \
-                 {SCRATCH_WIDTH}), more than the device's 2D texture limit of {max}"
+                 {SCRATCH_WIDTH}), more than the device's 2D texture limit of {max} \
+                 (smaller Winograd blocks need less: {}=MIB)",
+                crate::ops::conv::winograd_gpu::BLOCK_ENV
             ));
         }
         let texture = device.create_texture(&wgpu::TextureDescriptor {
@@ -94,7 +102,7 @@ impl ScratchTexture {
 }
 
 impl SlotArena {
-    pub fn new(device: &wgpu::Device, slot_bytes: &[u64], scratch: Option<ScratchTexture>) -> Self {
+    pub fn new(device: &wgpu::Device, slot_bytes: &[u64], scratch: Scratches) -> Self {
         let usage = wgpu::BufferUsages::STORAGE
             | wgpu::BufferUsages::COPY_DST
             | wgpu::BufferUsages::COPY_SRC;
@@ -113,10 +121,18 @@ impl SlotArena {
         Self { buffers, scratch }
     }
 
-    /// The buffers' and the scratch texture's bytes in all.
+    /// The buffers' and the scratch textures' bytes in all.
     pub fn bytes(&self) -> u64 {
-        self.buffers.iter().map(|b| b.size()).sum::<u64>()
-            + self.scratch.as_ref().map_or(0, ScratchTexture::bytes)
+        self.buffers.iter().map(|b| b.size()).sum::<u64>() + self.scratch_bytes()
+    }
+
+    /// The scratch textures' bytes.
+    pub fn scratch_bytes(&self) -> u64 {
+        self.scratch
+            .iter()
+            .flatten()
+            .map(ScratchTexture::bytes)
+            .sum()
     }
 }
 
@@ -184,7 +200,7 @@ impl Buffers {
 pub struct Binder<'a> {
     device: &'a wgpu::Device,
     buffers: &'a mut Buffers,
-    scratch: Option<&'a ScratchTexture>,
+    scratch: &'a Scratches,
     shared: HashMap<*const Vec<u8>, usize>,
     keep_alive: Vec<Arc<Vec<u8>>>,
     /// Largest storage and uniform binding, in bytes.
@@ -196,7 +212,7 @@ impl<'a> Binder<'a> {
     pub fn new(
         device: &'a wgpu::Device,
         buffers: &'a mut Buffers,
-        scratch: Option<&'a ScratchTexture>,
+        scratch: &'a Scratches,
         max_storage: u64,
         max_uniform: u64,
     ) -> Self {
@@ -220,19 +236,21 @@ impl<'a> Binder<'a> {
         kernel: &Kernel,
         l: &Launch,
     ) -> Result<wgpu::BindGroup, OpError> {
-        // Each bind's buffer and bytes; `None`: the scratch texture.
-        let mut resources: Vec<Option<(Loc, u64)>> = Vec::new();
+        // Each bind's buffer and bytes; `Err(t)`: scratch texture `t`.
+        let mut resources: Vec<Result<(Loc, u64), usize>> = Vec::new();
         for (bi, b) in l.binds.iter().enumerate() {
             let (loc, size) = match b {
-                Bind::Scratch { texels, .. } => {
-                    let have = self.scratch.map_or(0, |s| s.texels);
-                    if *texels > have {
+                Bind::Scratch { tex, texels, .. } => {
+                    let t = *tex as usize;
+                    let have = self.scratch[t].as_ref().map_or(0, |s| s.texels);
+                    if *texels > have || self.scratch[t].is_none() {
                         return op_err(format!(
-                            "{}: needs {texels} scratch texels, the executor has {have}",
+                            "{}: needs {texels} texels of scratch texture {t}, the \
+                             executor has {have}",
                             l.shader
                         ));
                     }
-                    resources.push(None);
+                    resources.push(Err(t));
                     continue;
                 }
                 Bind::Input { input, part } => {
@@ -274,7 +292,7 @@ impl<'a> Binder<'a> {
                     "a binding of {size} bytes exceeds the device limit of {limit}"
                 ));
             }
-            resources.push(Some((loc, size)));
+            resources.push(Ok((loc, size)));
         }
         let uniform = self
             .device
@@ -289,11 +307,11 @@ impl<'a> Binder<'a> {
         }];
         for (i, res) in resources.iter().enumerate() {
             let resource = match *res {
-                None => {
-                    let tex = self.scratch.expect("checked above");
+                Err(t) => {
+                    let tex = self.scratch[t].as_ref().expect("checked above");
                     wgpu::BindingResource::TextureView(&tex.view)
                 }
-                Some((loc, size)) => {
+                Ok((loc, size)) => {
                     let buffer = match loc {
                         Loc::Slot(s) => &self.buffers.slots[s],
                         Loc::Const(c) => &self.buffers.consts[c],

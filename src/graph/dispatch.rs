@@ -5,7 +5,7 @@
 use super::{Graph, GraphError, ValueId};
 use crate::gpu::shaders;
 use crate::gpu::GpuContext;
-use crate::ops::launch::{Bind, DeviceCaps, Launch, TensorDesc, WORKGROUP_SIZE};
+use crate::ops::launch::{Bind, DeviceCaps, Launch, TensorDesc, SCRATCH_TEXTURES, WORKGROUP_SIZE};
 use crate::ops::{op_err, OpError};
 use crate::tensor::DType;
 
@@ -48,18 +48,24 @@ pub struct NodeLaunches {
     pub flops: u64,
 }
 
-/// The most scratch-texture texels any of `nodes`' launches uses (`Bind::Scratch`), or
-/// `None` if none binds it: what the executor's scratch texture must hold.
-pub fn scratch_texels<'a>(nodes: impl IntoIterator<Item = &'a NodeLaunches>) -> Option<u64> {
-    nodes
+/// For each scratch texture ([`crate::ops::launch::ScratchTex`]), the most texels any
+/// of `nodes`' launches uses of it (`Bind::Scratch`), or `None` if none binds it: what
+/// the executor's textures must hold.
+pub fn scratch_texels<'a>(
+    nodes: impl IntoIterator<Item = &'a NodeLaunches>,
+) -> [Option<u64>; SCRATCH_TEXTURES] {
+    let mut most = [None; SCRATCH_TEXTURES];
+    for b in nodes
         .into_iter()
         .flat_map(|nl| &nl.launches)
         .flat_map(|r| &r.launch.binds)
-        .filter_map(|b| match b {
-            Bind::Scratch { texels, .. } => Some(*texels),
-            _ => None,
-        })
-        .max()
+    {
+        if let Bind::Scratch { tex, texels, .. } = b {
+            let m: &mut Option<u64> = &mut most[*tex as usize];
+            *m = Some(m.unwrap_or(0).max(*texels));
+        }
+    }
+    most
 }
 
 /// The workgroup grid of a launch of `threads` threads: up to `max_dim` workgroups

@@ -8,7 +8,7 @@
 
 use std::sync::{Arc, Mutex};
 
-use super::bind::{Binder, Buffers, ScratchTexture, SlotArena};
+use super::bind::{Binder, Buffers, ScratchTexture, Scratches, SlotArena};
 use super::dispatch::{self, DeviceLimits};
 use super::planner::{self, MemoryPlan};
 use super::profile::{add_launches, pass_seconds, GpuTimer, LaunchTime, NodeTime, Profile};
@@ -96,19 +96,22 @@ impl GpuExecutor {
                 dispatch::resolve(graph, order, descs, DeviceLimits::of(ctx))
             })
             .collect::<Result<Vec<_>, _>>()?;
-        // One scratch texture for the largest use any launch makes of it.
+        // Each scratch texture for the largest use any launch makes of it.
         let texels = dispatch::scratch_texels(resolved.iter().flatten());
         // Refuse what the device cannot hold before allocating anything.
         let mut wanted = shared.bytes.clone();
-        wanted.extend(texels.map(|t| t * 16));
+        wanted.extend(texels.iter().flatten().map(|t| t * 16));
         storage::check_fits(&wanted, ctx.limits.max_buffer_size, ctx.memory_budget)?;
-        let scratch = texels
-            .map(|t| ScratchTexture::new(&ctx.device, t))
-            .transpose()
-            .map_err(|source| GraphError::Op {
-                node: "scratch texture".into(),
-                source,
-            })?;
+        let mut scratch: Scratches = Default::default();
+        for (s, t) in scratch.iter_mut().zip(texels) {
+            *s = t
+                .map(|t| ScratchTexture::new(&ctx.device, t))
+                .transpose()
+                .map_err(|source| GraphError::Op {
+                    node: "scratch texture".into(),
+                    source,
+                })?;
+        }
         let arena = Arc::new(SlotArena::new(&ctx.device, &shared.bytes, scratch));
         planned
             .into_iter()
@@ -132,14 +135,7 @@ impl GpuExecutor {
         let device = &ctx.device;
         let slots = slots.iter().map(|&k| arena.buffers[k].clone()).collect();
         let mut buffers = Buffers::new(device, &graph, &descs, &plan, slots);
-        let steps = Self::prepare(
-            ctx,
-            &graph,
-            &descs,
-            &mut buffers,
-            arena.scratch.as_ref(),
-            resolved,
-        )?;
+        let steps = Self::prepare(ctx, &graph, &descs, &mut buffers, &arena.scratch, resolved)?;
         let readback = graph
             .outputs
             .iter()
@@ -185,7 +181,7 @@ impl GpuExecutor {
         graph: &Graph,
         descs: &[TensorDesc],
         buffers: &mut Buffers,
-        scratch: Option<&ScratchTexture>,
+        scratch: &Scratches,
         resolved: Vec<dispatch::NodeLaunches>,
     ) -> Result<Vec<Step>, GraphError> {
         let device = &ctx.device;
@@ -272,9 +268,10 @@ impl GpuExecutor {
         self.arena.bytes()
     }
 
-    /// Bytes of the scratch texture (`Bind::Scratch`), part of [`GpuExecutor::arena_bytes`].
+    /// Bytes of the scratch textures (`Bind::Scratch`), part of
+    /// [`GpuExecutor::arena_bytes`].
     pub fn scratch_bytes(&self) -> u64 {
-        self.arena.scratch.as_ref().map_or(0, |s| s.bytes())
+        self.arena.scratch_bytes()
     }
 
     /// Whether `other` runs in the same activation buffers ([`GpuExecutor::new_sharing`]).

@@ -17,8 +17,8 @@ use bytemuck::{Pod, Zeroable};
 use super::contract::{InputDtype, InputMeta, Launches, OpKernel, OutputMeta};
 use super::gaussian::GAUSSIAN_LEN;
 use super::launch::{
-    const_f32, stage_row_quads, stage_rows, Bind, DeviceCaps, Launch, TensorDesc, STAGE_TEXELS,
-    UNIFORM_ARRAY_FLOATS,
+    const_f32, stage_row_quads, stage_rows, Bind, DeviceCaps, Launch, ScratchTex, TensorDesc,
+    STAGE_TEXELS, UNIFORM_ARRAY_FLOATS,
 };
 use super::sh::{rotation, sh_basis_into};
 use super::upsample::{blend, source};
@@ -277,6 +277,7 @@ impl HeadSplat {
             .bind(logits(3))
             .bind(Bind::Input { input: 2, part: 0 })
             .bind(Bind::Scratch {
+                tex: ScratchTex::First,
                 texels: texels.unwrap_or(0),
                 write: false,
             })

@@ -131,8 +131,28 @@ pub enum Bind {
     /// streamed operand from a texture ran 4x faster (examples/gemm_bench). One texture
     /// serves every node of the executors sharing an arena, so nothing may stay in it
     /// from one node to the next.
-    Scratch { texels: u64, write: bool },
+    ///
+    /// There are two such textures ([`ScratchTex`]): a kernel may read one while it
+    /// writes the other (WebGPU forbids reading and writing one texture in a dispatch).
+    Scratch {
+        tex: ScratchTex,
+        texels: u64,
+        write: bool,
+    },
 }
+
+/// Which of the executor's two scratch textures a [`Bind::Scratch`] is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ScratchTex {
+    /// Staged operands (`stage_rows`, the window convolutions, the head, the lifting)
+    /// and the Winograd input transform's V.
+    First = 0,
+    /// The Winograd products M, written by the GEMM while it reads V from the first.
+    Second = 1,
+}
+
+/// How many scratch textures an executor has ([`ScratchTex`]).
+pub const SCRATCH_TEXTURES: usize = 2;
 
 /// Whether the kernels that can stage their streamed operand in the scratch texture
 /// do (1x1 convolutions on subgroups, the voxel head); off with
@@ -188,6 +208,7 @@ fn stage_rows_entry(
     let launch = Launch::new("stage_rows.wgsl", entry, &params)
         .bind(Bind::Input { input, part })
         .bind(Bind::Scratch {
+            tex: ScratchTex::First,
             texels,
             write: true,
         })

@@ -11,7 +11,9 @@ use bytemuck::{Pod, Zeroable};
 
 use super::contract::{InputDtype, InputMeta, Launches, OpKernel, OutputMeta};
 use super::fast::Columns;
-use super::launch::{stage_rows, staging, Bind, DeviceCaps, Launch, TensorDesc, STAGE_TEXELS};
+use super::launch::{
+    stage_rows, staging, Bind, DeviceCaps, Launch, ScratchTex, TensorDesc, STAGE_TEXELS,
+};
 use super::{op_err, OpError};
 use crate::tensor::{DType, HostTensor};
 
@@ -292,6 +294,7 @@ impl OpKernel for Lift {
             .inputs(0..2)
             .outputs(0..2)
             .bind(Bind::Scratch {
+                tex: ScratchTex::First,
                 texels,
                 write: false,
             })

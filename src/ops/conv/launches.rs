@@ -9,7 +9,9 @@ use bytemuck::{Pod, Zeroable};
 
 use super::schedule::{tiled_steps, TiledStep, TILE_OC, TILE_WEIGHTS};
 use super::{Conv, Geom};
-use crate::ops::launch::{stage_rows, staging, unused, Bind, Launch, TensorDesc, WORKGROUP_SIZE};
+use crate::ops::launch::{
+    stage_rows, staging, unused, Bind, Launch, ScratchTex, TensorDesc, WORKGROUP_SIZE,
+};
 use crate::ops::{op_err, Launches};
 use crate::tensor::DType;
 
@@ -464,6 +466,7 @@ impl Conv {
                 part: st.part,
             })
             .bind(Bind::Scratch {
+                tex: ScratchTex::First,
                 texels,
                 write: true,
             })
@@ -499,6 +502,7 @@ impl Conv {
                 part: st.part,
             })
             .bind(Bind::Scratch {
+                tex: ScratchTex::First,
                 texels: (st.ics * range.len()) as u64,
                 write: true,
             })
@@ -572,6 +576,7 @@ impl Conv {
             .bind(y4)
             .bind(res4)
             .bind(Bind::Scratch {
+                tex: ScratchTex::First,
                 texels: if staged == Staged::Columns {
                     (st.ics * range.len()) as u64
                 } else {

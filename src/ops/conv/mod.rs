@@ -240,14 +240,14 @@ impl Conv {
         Ok(s)
     }
 
-    /// The f32 scratch outputs on input shape `x`: M of the GPU Winograd path
-    /// ([`winograd_gpu::Plan`]; its V is in the executor's scratch texture); else, for
-    /// an f16 output, the partial sums of one block of 16 channels when its weights
-    /// overflow the tiled kernel's uniform array (input-channel chunks), or one word.
+    /// The f32 scratch outputs on input shape `x`: none for the GPU Winograd path
+    /// ([`winograd_gpu::Plan`]: its V and M are in the executor's scratch textures);
+    /// else, for an f16 output, the partial sums of one block of 16 channels when its
+    /// weights overflow the tiled kernel's uniform array (input-channel chunks), or one
+    /// word.
     pub fn scratch_shapes(&self, x: &[usize]) -> Vec<Vec<usize>> {
-        if let Some(plan) = self.gpu_winograd(x) {
-            let g = self.geom(x).expect("a plan has a geometry");
-            return plan.scratch_shapes(&g);
+        if self.gpu_winograd(x).is_some() {
+            return Vec::new();
         }
         if self.out != DType::F16 {
             return Vec::new();

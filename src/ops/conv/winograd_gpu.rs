@@ -11,14 +11,17 @@
 //! - shaders/winograd_output.wgsl: the output transform and the conv's epilogue, one
 //!   launch per output part.
 //!
-//! V and M are f32, one block of tiles each: V in the executor's scratch texture
-//! (`Bind::Scratch`: the products read it by texel fetches, which llvmpipe runs 4x
-//! faster than storage loads), M the op's scratch output (live during the node only).
+//! V and M are f32, one block of tiles each, in the executor's two scratch textures
+//! (`Bind::Scratch`): the products read V and the output transform reads M by texel
+//! fetches, which llvmpipe runs 3-4x faster than storage loads (the output transform
+//! of `full`'s 128-channel conv: 2.3 s -> 0.96 s at one thread). M is written once, so
+//! a pair's products are never summed over chunks of input channels: where its weights
+//! overflow the subgroup GEMM's uniform array, winograd_gemm4.wgsl runs.
 //! [`BLOCK_BYTES`] ([`BLOCK_BYTES_F16`] for an f16-storage conv, or the op's override)
 //! bounds the larger, so the transforms stay in f32 and the device holds about twice
-//! that more (a block has at least 4 tiles). The three kernels pass V and M through memory: a kernel that kept
-//! them in workgroup memory would have to hold all 144 ξ of its tiles for the output
-//! transform.
+//! that more (a block has at least 4 tiles). The three kernels pass V and M through
+//! memory: a kernel that kept them in workgroup memory would have to hold all 144 ξ of
+//! its tiles for the output transform.
 
 use std::sync::Arc;
 
@@ -26,7 +29,7 @@ use bytemuck::{Pod, Zeroable};
 
 use super::schedule::{TILE_OC, TILE_WEIGHTS};
 use super::{Conv, Geom};
-use crate::ops::launch::{unused, Bind, DeviceCaps, Launch, TensorDesc};
+use crate::ops::launch::{unused, Bind, DeviceCaps, Launch, ScratchTex, TensorDesc};
 use crate::ops::winograd::{self, Axis, F1, F2, F4};
 use crate::ops::{op_err, Launches};
 use crate::tensor::DType;
@@ -42,11 +45,14 @@ use crate::tensor::DType;
 pub const BLOCK_BYTES: usize = 16 << 20;
 
 /// The default bound for an f16-storage conv, the memory-lean mode: V and M stay f32,
-/// and with 12 MiB blocks `full` plans 250 MiB in f16 (with 16 MiB: 258 MiB, over the
-/// 256 MiB the f16 mode is meant to fit). Its subgroup GEMM takes twice the weights a
-/// launch (f16), so it still records fewer dispatches than an f32 conv with 16 MiB
-/// blocks; the portable one records a third more (one weight group a block either way).
-pub const BLOCK_BYTES_F16: usize = 12 << 20;
+/// each in a scratch texture, and with 9 MiB blocks `full` plans 255.8 MiB in f16
+/// (with 12 MiB: 258.8 MiB, over the 256 MiB the f16 mode is meant to fit; the first
+/// texture stays at the 12 MiB of [`crate::ops::launch::STAGE_TEXELS`]). At 128
+/// channels a 9 MiB block is 128 tiles, 32 vec4 columns: whole subgroups, no idle
+/// lane, and its 128 -> 128 full-resolution conv measured no slower than with 12 MiB
+/// (6.3-7.7 s against 7.0-11.1 s at one thread, alternated). Its subgroup GEMM takes
+/// twice the weights a launch (f16).
+pub const BLOCK_BYTES_F16: usize = 9 << 20;
 
 /// Environment variable overriding [`BLOCK_BYTES`] and [`BLOCK_BYTES_F16`] for the ops
 /// made after it is set, in MiB (a speed / memory trade-off, and for A/B runs).
@@ -138,14 +144,16 @@ impl Plan {
         self.n_tiles.div_ceil(self.block)
     }
 
-    /// The shape of the f32 scratch output M (flat).
-    pub fn scratch_shapes(&self, g: &Geom) -> Vec<Vec<usize>> {
-        vec![vec![self.n_xi * g.oc * self.block]]
-    }
-
-    /// The vec4 texels of V, `[ξ, ic, block / 4]`, in the executor's scratch texture.
+    /// The vec4 texels of V, `[ξ, ic, block / 4]`, in the executor's first scratch
+    /// texture.
     pub fn v_texels(&self, g: &Geom) -> u64 {
         (self.n_xi * g.ic * self.block / 4) as u64
+    }
+
+    /// The vec4 texels of M, `[ξ, oc, block / 4]`, in the executor's second scratch
+    /// texture.
+    pub fn m_texels(&self, g: &Geom) -> u64 {
+        (self.n_xi * g.oc * self.block / 4) as u64
     }
 
     fn alphas(&self) -> [(&'static str, f64); 3] {
@@ -199,10 +207,6 @@ struct GemmParams {
     n_ob: u32,
     blocks: u32,
     per_block: u32,
-    ic0: u32,
-    ics: u32,
-    accumulate: u32,
-    _pad: u32,
 }
 
 /// The uniform of winograd_gemm4.wgsl.
@@ -220,12 +224,10 @@ struct Gemm4Params {
 }
 
 /// One launch of winograd_gemm.wgsl without its block: (ξ, 16-channel block) pairs
-/// `pair0..pair0 + blocks` over input channels `ic0..ic0 + ics`, and their weights.
+/// `pair0..pair0 + blocks` over all input channels, and their weights.
 struct GemmStep {
     pair0: usize,
     blocks: usize,
-    ic0: usize,
-    ics: usize,
     weights: Bind,
 }
 
@@ -269,41 +271,49 @@ impl Conv {
         self.out == DType::F16
     }
 
-    /// winograd_gemm.wgsl's launches (one block's), their weights packed once: a
-    /// launch's uniform array holds TILE_WEIGHTS f32 weights, or twice as many f16.
+    /// Weights a launch of winograd_gemm.wgsl holds in its uniform array:
+    /// TILE_WEIGHTS f32 weights, or twice as many f16.
+    fn gemm_capacity(&self) -> usize {
+        TILE_WEIGHTS * if self.half_weights() { 2 } else { 1 }
+    }
+
+    /// Whether winograd_gemm.wgsl (subgroups) runs the products: the weights of one
+    /// (ξ, 16 channels) pair, over all input channels, fit one launch's uniform array.
+    /// M is written once, to a write-only texture, so a pair cannot be summed over
+    /// chunks of input channels; beyond (over 1024 input channels in f32, never in the
+    /// models) winograd_gemm4.wgsl runs, with its weights in a storage buffer.
+    fn subgroup_gemm(&self, g: &Geom, caps: DeviceCaps) -> bool {
+        caps.subgroups && g.ic * TILE_OC <= self.gemm_capacity()
+    }
+
+    /// winograd_gemm.wgsl's launches (one block's), their weights packed once.
     fn gemm_steps(&self, g: &Geom, plan: &Plan) -> Vec<GemmStep> {
         let u = self.transformed(g, plan);
         let n_ob = g.oc.div_ceil(TILE_OC);
         let pairs = plan.n_xi * n_ob;
-        let capacity = TILE_WEIGHTS * if self.half_weights() { 2 } else { 1 };
-        let chunk = g.ic.min(capacity / TILE_OC);
-        let per_launch = capacity / (chunk * TILE_OC);
+        let capacity = self.gemm_capacity();
+        let per_launch = capacity / (g.ic * TILE_OC);
         let mut steps = Vec::new();
-        for ic0 in (0..g.ic).step_by(chunk) {
-            let ics = chunk.min(g.ic - ic0);
-            for pair0 in (0..pairs).step_by(per_launch) {
-                let blocks = per_launch.min(pairs - pair0);
-                let mut packed = vec![0.0f32; capacity];
-                for j in 0..blocks {
-                    let (xi, ob) = ((pair0 + j) / n_ob, (pair0 + j) % n_ob);
-                    for li in 0..ics {
-                        for lo in 0..TILE_OC {
-                            let oc = ob * TILE_OC + lo;
-                            if oc < g.oc {
-                                packed[(j * ics + li) * TILE_OC + lo] =
-                                    u[(xi * g.oc + oc) * g.ic + ic0 + li];
-                            }
+        for pair0 in (0..pairs).step_by(per_launch) {
+            let blocks = per_launch.min(pairs - pair0);
+            let mut packed = vec![0.0f32; capacity];
+            for j in 0..blocks {
+                let (xi, ob) = ((pair0 + j) / n_ob, (pair0 + j) % n_ob);
+                for ic in 0..g.ic {
+                    for lo in 0..TILE_OC {
+                        let oc = ob * TILE_OC + lo;
+                        if oc < g.oc {
+                            packed[(j * g.ic + ic) * TILE_OC + lo] =
+                                u[(xi * g.oc + oc) * g.ic + ic];
                         }
                     }
                 }
-                steps.push(GemmStep {
-                    pair0,
-                    blocks,
-                    ic0,
-                    ics,
-                    weights: self.weight_bind(&packed),
-                });
             }
+            steps.push(GemmStep {
+                pair0,
+                blocks,
+                weights: self.weight_bind(&packed),
+            });
         }
         steps
     }
@@ -348,7 +358,7 @@ impl Conv {
     }
 
     /// The launches of `plan` on input `ins[0]` (and the residual `ins[1]`) giving
-    /// `outs` = (y, M); V lives in the executor's scratch texture.
+    /// `outs[0]` = y; V lives in the executor's first scratch texture, M in its second.
     pub(super) fn winograd_launches(
         &self,
         g: &Geom,
@@ -364,32 +374,17 @@ impl Conv {
                 ins[1].parts, y.parts
             ));
         }
-        if !outs[1].is_single() {
-            return op_err(format!(
-                "conv {:?}: a block of its Winograd products ({} bytes) exceeds the \
-                 device's storage binding; run with {}=1",
-                x.shape,
-                4 * outs[1].numel(),
-                winograd::DISABLE_ENV
-            ));
-        }
         let in_place = y.over_input == Some(1);
         let half = self.half_weights();
-        let texels = plan.v_texels(g);
-        let (v_out, v, m) = (
-            Bind::Scratch {
-                texels,
-                write: true,
-            },
-            Bind::Scratch {
-                texels,
-                write: false,
-            },
-            Bind::Output { output: 1, part: 0 },
-        );
+        let scratch = |tex, texels, write| Bind::Scratch { tex, texels, write };
+        let (v_texels, m_texels) = (plan.v_texels(g), plan.m_texels(g));
+        let v_out = scratch(ScratchTex::First, v_texels, true);
+        let v = scratch(ScratchTex::First, v_texels, false);
+        let m_out = scratch(ScratchTex::Second, m_texels, true);
+        let m = scratch(ScratchTex::Second, m_texels, false);
         let consts = plan.alphas();
         let stride = plan.block;
-        let gemm = if caps.subgroups {
+        let gemm = if self.subgroup_gemm(g, caps) {
             Ok(self.gemm_steps(g, plan))
         } else {
             Err(self.gemm4_groups(g, plan))
@@ -426,8 +421,8 @@ impl Conv {
                     // Threads per pair: its vec4 columns, rounded up to whole subgroups
                     // (every lane of a subgroup takes its weights from the same pair),
                     // not to whole workgroups: a 16 MiB f32 block of `full` has 56
-                    // columns, a 12 MiB f16 block 42, which left 8 and 22 of 64 threads
-                    // idle when a workgroup served one pair.
+                    // columns, which left 8 of 64 threads idle when a workgroup served
+                    // one pair.
                     let per_block = (nb4 / 4).next_multiple_of(caps.subgroup_granule() as usize);
                     for st in steps {
                         let params = GemmParams {
@@ -439,16 +434,12 @@ impl Conv {
                             n_ob: g.oc.div_ceil(TILE_OC) as u32,
                             blocks: st.blocks as u32,
                             per_block: per_block as u32,
-                            ic0: st.ic0 as u32,
-                            ics: st.ics as u32,
-                            accumulate: (st.ic0 > 0) as u32,
-                            _pad: 0,
                         };
                         out.push(
                             Launch::new("winograd_gemm.wgsl", "main", &params)
                                 .bind(v.clone())
                                 .bind(st.weights.clone())
-                                .bind(m.clone())
+                                .bind(m_out.clone())
                                 .constant("HALF_W", half as u8 as f64)
                                 .threads((st.blocks * per_block) as u64),
                         );
@@ -471,7 +462,7 @@ impl Conv {
                             Launch::new("winograd_gemm4.wgsl", "main", &params)
                                 .bind(v.clone())
                                 .bind(weights.clone())
-                                .bind(m.clone())
+                                .bind(m_out.clone())
                                 .constant("HALF_U", half as u8 as f64)
                                 .threads((n * oc4 * nb4 / 4) as u64),
                         );
