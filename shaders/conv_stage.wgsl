@@ -9,6 +9,7 @@
 #include "common.wgsl"
 #include "conv_geom.wgsl"
 #dtype XT 1
+#dtype X4T 3
 
 struct Params {
     g: ConvGeom,
@@ -20,7 +21,12 @@ struct Params {
 @group(0) @binding(0) var<uniform> params: Params;
 @group(0) @binding(1) var<storage, read> x: array<XT>;
 @group(0) @binding(2) var staged: texture_storage_2d<rgba32float, write>;
+// The input again as vec4s, for ALIGNED_ROWS.
+@group(0) @binding(3) var<storage, read> x4: array<vec4<X4T>>;
 override FLAT_OUT: bool = false;
+// main, stride 1 along x and every row starting on a vec4: a column's 4 inputs are
+// one vec4 of the input (one load, not 4: each a loop over the lanes on llvmpipe).
+override ALIGNED_ROWS: bool = false;
 
 // Input element of output (oz, oy, ox) in the chunk's channel ic0 + ci (1x1 kernel).
 fn input_index(ci: u32, oz: u32, oy: u32, ox: u32) -> u32 {
@@ -52,6 +58,13 @@ fn main(th: Thread) {
     let xb = s % owb;
     let r = s / owb;
     var v = vec4<f32>(0.0);
+    if (ALIGNED_ROWS) {
+        v = vec4<f32>(x4[input_index(ci, r / g.oh, r % g.oh, xb * 4u) / 4u]);
+        // Past the row's last output: zero.
+        let live = vec4<u32>(xb * 4u) + vec4<u32>(0u, 1u, 2u, 3u) < vec4<u32>(g.ow);
+        textureStore(staged, scratch_at(i), select(vec4<f32>(0.0), v, live));
+        return;
+    }
     for (var j = 0u; j < 4u; j++) {
         let ox = xb * 4u + j;
         if (ox < g.ow) { v[j] = f32(x[input_index(ci, r / g.oh, r % g.oh, ox)]); }

@@ -358,7 +358,7 @@ fn pointwise_conv_as_gemm() {
 
 /// 1x1 convolutions on subgroups stage their input in the scratch texture
 /// (conv_stage.wgsl) and multiply it in ranges of positions: stride 1 (flattened,
-/// position counts not a multiple of 4) and stride 2 in 2D and 3D, with residual and
+/// position counts a multiple of 4 or not) and stride 2 in 2D and 3D, with residual and
 /// ReLU, staged in ranges of 5 columns (the last one shorter) and in one range, against
 /// the CPU reference, for f32 and f16 outputs.
 #[test]
@@ -373,6 +373,10 @@ fn staged_pointwise_conv_in_ranges_of_positions() {
         (6, 18, vec![7, 13], 2, true),
         (9, 16, vec![5, 25], 2, true),
         (64, 16, vec![3, 5, 7], 1, false),
+        // Stride 1 on 60 and 48 positions: every column one aligned vec4 of the input
+        // (conv_stage.wgsl ALIGNED_ROWS).
+        (10, 20, vec![6, 10], 1, true),
+        (7, 16, vec![2, 3, 8], 1, false),
         // Over the uniform array's 1024 channels: two chunks, the second adding onto
         // the output (63 positions: each channel's row starts elsewhere in a vec4).
         (1100, 20, vec![7, 9], 1, true),

@@ -460,16 +460,18 @@ impl Conv {
             s0: 0,
             ns: 0,
         };
+        let input = Bind::Input {
+            input: 0,
+            part: st.part,
+        };
         Launch::new("conv_stage.wgsl", "main_taps", &params)
-            .bind(Bind::Input {
-                input: 0,
-                part: st.part,
-            })
+            .bind(input.clone())
             .bind(Bind::Scratch {
                 tex: ScratchTex::First,
                 texels,
                 write: true,
             })
+            .bind(input)
             .threads(texels)
     }
 
@@ -496,17 +498,26 @@ impl Conv {
             s0: range.start as u32,
             ns: range.len() as u32,
         };
+        // Stride 1 along x and rows of a multiple of 4: a column's 4 inputs are one
+        // aligned vec4 (one load instead of 4, each a loop over the lanes on llvmpipe:
+        // 64 -> 256 channels at 93 x 304 positions, 25-34 -> 20 ms). Where rows start
+        // inside a vec4, two vec4 loads and a shift measured slower than 4 single
+        // loads (26 -> 33 ms at 93 x 305).
+        let aligned = !flat_out && g.s[2] == 1 && g.i[2].is_multiple_of(4);
+        let input = Bind::Input {
+            input: 0,
+            part: st.part,
+        };
         Launch::new("conv_stage.wgsl", "main", &params)
-            .bind(Bind::Input {
-                input: 0,
-                part: st.part,
-            })
+            .bind(input.clone())
             .bind(Bind::Scratch {
                 tex: ScratchTex::First,
                 texels: (st.ics * range.len()) as u64,
                 write: true,
             })
+            .bind(input)
             .constant("FLAT_OUT", flat_out as u8 as f64)
+            .constant("ALIGNED_ROWS", aligned as u8 as f64)
             .threads((st.ics * range.len()) as u64)
     }
 
