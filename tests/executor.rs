@@ -102,10 +102,11 @@ fn executors_sharing_buffers_give_the_bytes_of_separate_ones() {
         a.memory_plan().planned_bytes(),
         b.memory_plan().planned_bytes(),
     );
-    // The arena's buffers, less the scratch texture both graphs' convs share.
+    // The arena's buffers, less the scratch textures both graphs' convs share (each
+    // as large as the larger graph's: here one graph needs the larger of both).
     let buffers = |e: &GpuExecutor| e.arena_bytes() - e.scratch_bytes();
     println!(
-        "shared {} bytes (and a {}-byte scratch texture) against {pa} + {pb}",
+        "shared {} bytes (and {} bytes of scratch textures) against {pa} + {pb}",
         buffers(&a),
         a.scratch_bytes()
     );
