@@ -11,7 +11,7 @@ use sphere::graph::{planner, storage, Graph, ValueKind};
 use sphere::model::engine::model_graphs;
 use sphere::model::random::random_weights;
 use sphere::model::{Config, EngineOptions, Precision};
-use sphere::ops::launch::{Bind, DeviceCaps, SCRATCH_WIDTH};
+use sphere::ops::launch::{scratch_texture_texels, Bind, DeviceCaps, SCRATCH_TEXTURES};
 
 const MIB: f64 = 1048576.0;
 
@@ -31,7 +31,7 @@ fn main() {
     let graphs = model_graphs(&cfg, &weights, options).expect("graphs");
     let mut plans = Vec::new();
     let mut weight_bytes = 0;
-    let mut scratch_texels: [Option<u64>; 2] = [None; 2];
+    let mut scratch_texels = [None; SCRATCH_TEXTURES];
     for (name, graph) in [("image", &graphs.image), ("scene", &graphs.scene)] {
         let order = graph.topo_order().unwrap();
         let mut descs = storage::describe(graph, 128 << 20).unwrap();
@@ -68,7 +68,7 @@ fn main() {
     let scratch: u64 = scratch_texels
         .iter()
         .flatten()
-        .map(|t| t.div_ceil(SCRATCH_WIDTH).max(1) * SCRATCH_WIDTH * 16)
+        .map(|&t| scratch_texture_texels(t) * 16)
         .sum();
     let activations = shared.total() + scratch;
     println!(
@@ -119,7 +119,7 @@ fn const_bytes(
     graph: &Graph,
     order: &[usize],
     descs: &[sphere::ops::launch::TensorDesc],
-) -> (Vec<(u64, String)>, [Option<u64>; 2]) {
+) -> (Vec<(u64, String)>, [Option<u64>; SCRATCH_TEXTURES]) {
     let limits = DeviceLimits {
         caps: DeviceCaps::with_subgroups(8),
         max_workgroups: 65535,

@@ -13,7 +13,8 @@ use super::storage::{part_bytes, part_of};
 use super::{Graph, Node, ValueId, ValueKind};
 use crate::gpu::pipelines::Kernel;
 use crate::ops::launch::{
-    uniform_bytes, Bind, Launch, TensorDesc, SCRATCH_TEXTURES, SCRATCH_WIDTH,
+    scratch_texture_texels, uniform_bytes, Bind, Launch, TensorDesc, SCRATCH_TEXTURES,
+    SCRATCH_WIDTH,
 };
 use crate::ops::{op_err, OpError};
 
@@ -66,7 +67,7 @@ pub struct ScratchTexture {
 impl ScratchTexture {
     /// A texture of at least `texels` texels, or why the device cannot hold one.
     pub fn new(device: &wgpu::Device, texels: u64) -> Result<Self, OpError> {
-        let rows = texels.div_ceil(SCRATCH_WIDTH).max(1);
+        let rows = scratch_texture_texels(texels) / SCRATCH_WIDTH;
         let max = device.limits().max_texture_dimension_2d as u64;
         if rows > max || SCRATCH_WIDTH > max {
             return op_err(format!(

@@ -221,6 +221,12 @@ fn stage_rows_entry(
 /// common.wgsl), and within WebGPU's guaranteed 2D texture size of 8192.
 pub const SCRATCH_WIDTH: u64 = 2048;
 
+/// The texels of a scratch texture holding at least `texels`: whole rows of
+/// [`SCRATCH_WIDTH`], at least one.
+pub fn scratch_texture_texels(texels: u64) -> u64 {
+    texels.div_ceil(SCRATCH_WIDTH).max(1) * SCRATCH_WIDTH
+}
+
 impl Bind {
     /// Part `part` of input `input` where the launch has it, else [`unused`] (a kernel
     /// declares the buffer either way: an optional residual, say).

@@ -374,7 +374,7 @@ impl Conv {
                     let st = *st;
                     if tex && staged != Some((st.part, st.ic0)) {
                         let sg = if flat_out { unflattened } else { g };
-                        out.push(self.stage_launch(sg, &st, range, flat_out));
+                        out.push(self.stage_launch(sg, &st, range, [flat_out, aligned]));
                         staged = Some((st.part, st.ic0));
                     }
                     if max_chunk.is_some() && staged != Some((st.part, st.ic0)) {
@@ -483,13 +483,14 @@ impl Conv {
 
     /// conv_stage.wgsl: the input channels of step `st` at the positions `range`
     /// into the scratch texture; `flat_out`: columns of the flattened output positions
-    /// of a strided conv of geometry `g`.
+    /// of a strided conv of geometry `g`; `aligned`: main_k1's input rows are aligned
+    /// vec4s (the schedule's `ALIGNED`: flattened, positions a multiple of 4).
     fn stage_launch(
         &self,
         g: &Geom,
         st: &TiledStep,
         range: &Range<usize>,
-        flat_out: bool,
+        [flat_out, aligned]: [bool; 2],
     ) -> Launch {
         let params = StageParams {
             g: conv_geom(g, st.ics, g.oc),
@@ -498,12 +499,11 @@ impl Conv {
             s0: range.start as u32,
             ns: range.len() as u32,
         };
-        // Stride 1 along x and rows of a multiple of 4: a column's 4 inputs are one
-        // aligned vec4 (one load instead of 4, each a loop over the lanes on llvmpipe:
-        // 64 -> 256 channels at 93 x 304 positions, 25-34 -> 20 ms). Where rows start
-        // inside a vec4, two vec4 loads and a shift measured slower than 4 single
-        // loads (26 -> 33 ms at 93 x 305).
-        let aligned = !flat_out && g.s[2] == 1 && g.i[2].is_multiple_of(4);
+        // Aligned rows: a column's 4 inputs are one aligned vec4 (one load instead of
+        // 4, each a loop over the lanes on llvmpipe: 64 -> 256 channels at 93 x 304
+        // positions, 25-34 -> 20 ms). Where rows start inside a vec4, two vec4 loads
+        // and a shift measured slower than 4 single loads (26 -> 33 ms at 93 x 305).
+        debug_assert!(!(aligned && flat_out));
         let input = Bind::Input {
             input: 0,
             part: st.part,
