@@ -16,9 +16,12 @@
 
 // Voxels a thread computes (a block of up to 2 x 2 x 2) and the register arrays they
 // need; the host keeps CH * NV, NC * NV and JN * NV within MAX_HV, MAX_VN, MAX_VJ.
-// Larger arrays would cost compile time: llvmpipe's grows with their square.
+// Larger arrays would cost compile time: llvmpipe's grows with their square. The
+// loops over h[] stay short enough for Mesa to unroll them (at most 32 iterations
+// and 800 instructions in all), so that h[] lives in registers, not in per-lane
+// memory: hence at most 128 channel values, and LayerNorm four channels a step.
 const MAX_V: u32 = 8u;
-const MAX_HV: u32 = 256u;
+const MAX_HV: u32 = 128u;
 const MAX_VN: u32 = 160u;
 const MAX_VJ: u32 = 32u;
 
@@ -225,17 +228,46 @@ fn main(th: Thread) {
     for (var v = 0u; v < NV; v++) {
         mean[v] = sum[v] / f32(CH);
         var sq = 0.0;
-        for (var c = 0u; c < CH; c++) {
-            let e = h[v * CH + c] - mean[v];
-            sq += e * e;
+        if (CH % 4u == 0u) {
+            // Four channels an iteration, in channel order as below: a loop of at
+            // most 32 iterations, which Mesa unrolls.
+            for (var c = 0u; c < CH; c += 4u) {
+                let e0 = h[v * CH + c] - mean[v];
+                sq += e0 * e0;
+                let e1 = h[v * CH + c + 1u] - mean[v];
+                sq += e1 * e1;
+                let e2 = h[v * CH + c + 2u] - mean[v];
+                sq += e2 * e2;
+                let e3 = h[v * CH + c + 3u] - mean[v];
+                sq += e3 * e3;
+            }
+        } else {
+            for (var c = 0u; c < CH; c++) {
+                let e = h[v * CH + c] - mean[v];
+                sq += e * e;
+            }
         }
         inv[v] = 1.0 / sqrt(sq / f32(CH) + params.eps);
     }
-    for (var c = 0u; c < CH; c++) {
-        let nw = norm_w(c);
-        let nb = norm_b(c);
-        for (var v = 0u; v < NV; v++) {
-            h[v * CH + c] = (h[v * CH + c] - mean[v]) * inv[v] * nw + nb;
+    if (CH % 4u == 0u) {
+        for (var c = 0u; c < CH; c += 4u) {
+            let nw = hw[(NC * CH + c) / 4u];
+            let nb = hw[(NC * CH + CH + c) / 4u];
+            for (var v = 0u; v < NV; v++) {
+                let i = v * CH + c;
+                h[i] = (h[i] - mean[v]) * inv[v] * nw.x + nb.x;
+                h[i + 1u] = (h[i + 1u] - mean[v]) * inv[v] * nw.y + nb.y;
+                h[i + 2u] = (h[i + 2u] - mean[v]) * inv[v] * nw.z + nb.z;
+                h[i + 3u] = (h[i + 3u] - mean[v]) * inv[v] * nw.w + nb.w;
+            }
+        }
+    } else {
+        for (var c = 0u; c < CH; c++) {
+            let nw = norm_w(c);
+            let nb = norm_b(c);
+            for (var v = 0u; v < NV; v++) {
+                h[v * CH + c] = (h[v * CH + c] - mean[v]) * inv[v] * nw + nb;
+            }
         }
     }
 

@@ -17,8 +17,8 @@ fn main(th: Thread) {
     let y = i32(i / params.w);
     var v: array<f32, 9>;
     var n = 0u;
-    for (var yy = max(y - 1, 0); yy <= min(y + 1, i32(params.h) - 1); yy++) {
-        for (var xx = max(x - 1, 0); xx <= min(x + 1, i32(params.w) - 1); xx++) {
+    for (var yy = max(y - 1, 0); yy < min(y + 2, i32(params.h)); yy++) {
+        for (var xx = max(x - 1, 0); xx < min(x + 2, i32(params.w)); xx++) {
             let e = disp[u32(yy) * params.w + u32(xx)];
             if (e >= 0.0) {
                 // Insertion into the sorted prefix.

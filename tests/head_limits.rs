@@ -16,9 +16,10 @@ fn differing_labels(got: &[sphere::HostTensor], want: &[sphere::HostTensor]) -> 
 
 #[test]
 fn head_with_1024_gaussians_in_one_tile_equals_the_reference() {
-    // 128 channels: blocks of 2 voxels; 32 and 16 channels: blocks of 2 x 2 x 2, whose
-    // threads add 8 voxels' worth of Gaussians (u = 4 as in `small`, u = 2 as `full`).
-    for (c, k, u) in [(128, 1024, 2), (32, 1024, 4), (16, 1024, 2)] {
+    // 128 channels: one voxel a thread; 64: pairs; 32: blocks of 2 x 2; 16: blocks of
+    // 2 x 2 x 2, whose threads add 8 voxels' worth of Gaussians (u = 4 as in `small`,
+    // u = 2 as `full`).
+    for (c, k, u) in [(128, 1024, 2), (64, 1024, 2), (32, 1024, 4), (16, 1024, 2)] {
         // Every mean within half a voxel of one point: one tile holds them all.
         let (op, ins) = common::head_case_upsampled(c, k, [0.5; 3], u);
         let (got, want) = common::run_node_outputs(common::ctx(), op, &ins, 4);

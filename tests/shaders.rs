@@ -86,3 +86,168 @@ fn a_broken_shader_names_its_file_and_line() {
     assert!(err.contains("shaders/bad_type.wgsl:3"), "{err}");
     assert!(err.contains("validation error"), "{err}");
 }
+
+/// The `while` loops that were reviewed to end, by file and their exact line: none has
+/// naga's loop bound (gpu::pipelines::runtime_checks).
+const REVIEWED_WHILES: &[(&str, &str)] = &[(
+    // Insertion sort: j only falls, and the loop stops at 0.
+    "stereo_median.wgsl",
+    "while (j > 0u && v[j - 1u] > e) { v[j] = v[j - 1u]; j--; }",
+)];
+
+/// Text without `//` comments.
+fn code_lines(src: &str) -> Vec<&str> {
+    src.lines()
+        .map(|l| l.split("//").next().unwrap_or("").trim())
+        .collect()
+}
+
+/// Why a `for (...)` header (the text between its parentheses) might not end, or
+/// `None` with its counter's name: it must be `var n = init; n < bound; n++` or
+/// `n += <constant>u`.
+fn counted_loop(header: &str) -> Result<String, String> {
+    let parts: Vec<&str> = header.split(';').map(str::trim).collect();
+    let [init, cond, step] = parts[..] else {
+        return Err("not three clauses".into());
+    };
+    let name = init
+        .strip_prefix("var ")
+        .and_then(|r| r.split('=').next())
+        .map(|n| {
+            n.trim()
+                .trim_end_matches(|c: char| c == ':' || c.is_whitespace())
+        })
+        .filter(|n| !n.is_empty() && n.chars().all(|c| c.is_alphanumeric() || c == '_'))
+        .ok_or("the first clause declares no counter")?
+        .to_string();
+    if !cond.starts_with(&format!("{name} < ")) {
+        return Err(format!("the condition is not `{name} < bound`"));
+    }
+    let stepped = step == format!("{name}++")
+        || step
+            .strip_prefix(&format!("{name} += "))
+            .and_then(|c| c.strip_suffix('u'))
+            .is_some_and(|c| c.parse::<u32>().is_ok_and(|c| c > 0));
+    if !stepped {
+        return Err(format!(
+            "the step is not `{name}++` or `{name} += <constant>u`"
+        ));
+    }
+    Ok(name)
+}
+
+/// Whether `line` assigns to `name` (=, op=, ++ or --) other than by declaring it.
+fn assigns(line: &str, name: &str) -> bool {
+    let bytes = line.as_bytes();
+    let word = |c: u8| c.is_ascii_alphanumeric() || c == b'_';
+    let mut from = 0;
+    while let Some(at) = line[from..].find(name) {
+        let start = from + at;
+        let end = start + name.len();
+        from = end;
+        if (start > 0 && (word(bytes[start - 1]) || bytes[start - 1] == b'.'))
+            || (end < bytes.len() && word(bytes[end]))
+        {
+            continue;
+        }
+        let before = line[..start].trim_end();
+        if before.ends_with("var") || before.ends_with("let") {
+            continue;
+        }
+        let after = line[end..].trim_start();
+        let op = [
+            "++", "--", "+=", "-=", "*=", "/=", "%=", "&=", "|=", "^=", ">>=", "<<=",
+        ];
+        if op.iter().any(|o| after.starts_with(o))
+            || (after.starts_with('=') && !after.starts_with("=="))
+        {
+            return true;
+        }
+    }
+    false
+}
+
+/// naga's loop bound is off for our kernels (gpu::pipelines::runtime_checks), so every
+/// loop must end by its form: a `for` over a counter stepped up by a constant to a
+/// bound and assigned nowhere else in its file, or a reviewed `while`; no `loop`.
+#[test]
+fn every_shader_loop_ends() {
+    let mut problems = Vec::new();
+    let mut fors = 0;
+    for (file, src) in SOURCES {
+        let lines = code_lines(src);
+        let mut counters = Vec::new();
+        for (i, line) in lines.iter().enumerate() {
+            let at = |what: &str| format!("shaders/{file}:{}: {what}: {line}", i + 1);
+            if line
+                .split(|c: char| !c.is_alphanumeric() && c != '_')
+                .any(|w| w == "loop")
+            {
+                problems.push(at("a `loop`"));
+            }
+            if line.contains("while (") && !REVIEWED_WHILES.contains(&(file, line)) {
+                problems.push(at("an unreviewed `while`"));
+            }
+            let mut rest = *line;
+            while let Some(p) = rest.find("for (") {
+                let header = &rest[p + 5..];
+                let Some(close) = header.find(") {").or_else(|| header.rfind(')')) else {
+                    problems.push(at("a `for` header that does not close on its line"));
+                    break;
+                };
+                match counted_loop(&header[..close]) {
+                    Ok(name) => counters.push((i, name)),
+                    Err(why) => problems.push(at(&why)),
+                }
+                fors += 1;
+                rest = &header[close..];
+            }
+        }
+        // The loop's lines, from its header to the brace that closes its body.
+        for (h, name) in &counters {
+            let mut depth = 0i32;
+            for (i, line) in lines.iter().enumerate().skip(*h) {
+                let code = if i == *h {
+                    // The header's own step clause assigns the counter.
+                    line.split_once(") {").map_or("", |(_, body)| body)
+                } else {
+                    line
+                };
+                if assigns(code, name) {
+                    problems.push(format!(
+                        "shaders/{file}:{}: assigns loop counter `{name}` (loop at line {}): {line}",
+                        i + 1,
+                        h + 1
+                    ));
+                }
+                depth += line.matches('{').count() as i32 - line.matches('}').count() as i32;
+                if depth <= 0 {
+                    break;
+                }
+            }
+        }
+    }
+    assert!(
+        fors > 100,
+        "only {fors} `for` loops found: the scan is broken"
+    );
+    assert!(problems.is_empty(), "{}", problems.join("\n"));
+}
+
+#[test]
+fn the_loop_scan_catches_loops_that_may_not_end() {
+    assert_eq!(counted_loop("var i = 0u; i < n; i++"), Ok("i".to_string()));
+    assert_eq!(
+        counted_loop("var c = 0u; c < CH; c += 4u"),
+        Ok("c".to_string())
+    );
+    assert!(counted_loop("var i = n; i > 0u; i--").is_err());
+    assert!(counted_loop("var i = 0u; i <= n; i++").is_err());
+    assert!(counted_loop("var i = 0u; i < n; i += step").is_err());
+    assert!(counted_loop("var i = 0u; i < n; i += 0u").is_err());
+    assert!(counted_loop("; i < n; i++").is_err());
+    assert!(assigns("i = i + 1u;", "i"));
+    assert!(assigns("x[0] = 1.0; i--;", "i"));
+    assert!(!assigns("let i = 3u;", "i"));
+    assert!(!assigns("if (i == 3u) { ii = 2u; a.i = 1u; }", "i"));
+}

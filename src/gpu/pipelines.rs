@@ -19,6 +19,25 @@ use thiserror::Error;
 
 use super::shaders::{self, ShaderError};
 
+/// The runtime checks naga compiles into our kernels: all of wgpu's but the loop bound.
+///
+/// That bound gives every loop an iteration counter (two u32s, decremented and tested
+/// each iteration) so that no loop can run forever. On llvmpipe its cost is large: it is
+/// a second exit of every loop, which also keeps Mesa from unrolling short counted loops
+/// and from promoting the arrays they index to registers. Without it `small`'s frame took
+/// 14 % less time and `full`'s 9 % (1 thread, 2026-12-24; README "Measured").
+///
+/// Every loop in shaders/ ends without it: each is a `for` over a `u32` counter that
+/// starts at a value, steps up by a constant (`++` or `+= 4u`) and stops at a bound, or
+/// a reviewed `while` whose counter only falls (tests/shaders.rs `every_shader_loop_ends` checks both on
+/// every shader file). Bounds checks, integer division checks and the rest stay on.
+pub fn runtime_checks() -> wgpu::ShaderRuntimeChecks {
+    wgpu::ShaderRuntimeChecks {
+        force_loop_bounding: false,
+        ..wgpu::ShaderRuntimeChecks::checked()
+    }
+}
+
 /// A kernel that cannot be built.
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum PipelineError {
@@ -343,10 +362,17 @@ impl PipelineCache {
         let module = Arc::new(Module {
             uniform_bindings: Arc::new(uniform_bindings),
             params: params_layout(&parsed),
-            module: device.create_shader_module(wgpu::ShaderModuleDescriptor {
-                label: Some(shader),
-                source: wgpu::ShaderSource::Wgsl(code.into()),
-            }),
+            // SAFETY: `runtime_checks` keeps every check but naga's loop bound, and
+            // every loop in shaders/ ends (see there).
+            module: unsafe {
+                device.create_shader_module_trusted(
+                    wgpu::ShaderModuleDescriptor {
+                        label: Some(shader),
+                        source: wgpu::ShaderSource::Wgsl(code.into()),
+                    },
+                    runtime_checks(),
+                )
+            },
             bind_layout,
             pipeline_layout,
         });

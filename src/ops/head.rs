@@ -196,12 +196,18 @@ pub struct Blocks {
 
 impl Blocks {
     /// head.wgsl's MAX_V, MAX_HV, MAX_VN and MAX_VJ: the voxels of a block, and its
-    /// channel, class and SH coefficient values. Larger arrays would share more loads
-    /// at `full`'s 128 channels, but llvmpipe's compile time grows about with the
-    /// square of a kernel's private arrays (measured on `small`: 1408 floats 27 s,
-    /// 640 floats 7 s, these 560 floats 4.7 s, the one-voxel kernel's 304 2.3 s).
+    /// channel, class and SH coefficient values. Larger arrays would share more
+    /// loads, but llvmpipe's compile time grows about with the square of a kernel's
+    /// private arrays (measured on `small`: 1408 floats 27 s, 640 floats 7 s, 560
+    /// floats 4.7 s, the one-voxel kernel's 304 2.3 s).
+    ///
+    /// The channel values are at most 128 (they were 256): with more, Mesa no longer
+    /// unrolls the loops over them, and every access to the features becomes a
+    /// per-lane memory access. `small`'s head took 0.66-0.70 s with 2 x 2 blocks
+    /// against 1.31-1.34 s with 2 x 2 x 2 (without Gaussians, 1 thread); `full`'s
+    /// 5.74-5.85 s with one voxel a thread against 6.66 s with pairs (2026-12-24).
     const VOXELS: usize = 8;
-    const CHANNEL_REGISTERS: usize = 256;
+    const CHANNEL_REGISTERS: usize = 128;
     const CLASS_REGISTERS: usize = 160;
     const COEFF_REGISTERS: usize = 32;
 
@@ -706,11 +712,14 @@ mod tests {
     }
 
     /// The register budget: `small` (32 channels, 20 classes, 4 coefficients) gets
-    /// 2 x 2 x 2 blocks, `full` (128 channels) pairs along z, 256 channels none.
+    /// 2 x 2 blocks (y, z), `full` (128 channels) one voxel, 64 channels pairs along
+    /// z, 16 channels (`tiny`) 2 x 2 x 2.
     #[test]
     fn blocks_fit_the_kernel_registers() {
-        assert_eq!(Blocks::new(4, 32, 20, 4).dims, [2, 2, 2]);
-        assert_eq!(Blocks::new(2, 128, 20, 4).dims, [1, 1, 2]);
+        assert_eq!(Blocks::new(4, 32, 20, 4).dims, [1, 2, 2]);
+        assert_eq!(Blocks::new(2, 128, 20, 4).dims, [1, 1, 1]);
+        assert_eq!(Blocks::new(2, 64, 20, 4).dims, [1, 1, 2]);
+        assert_eq!(Blocks::new(2, 16, 20, 4).dims, [2, 2, 2]);
         assert_eq!(Blocks::new(2, 256, 20, 4).dims, [1, 1, 1]);
         assert_eq!(Blocks::new(2, 16, 20, 16).dims, [1, 1, 2]);
         assert_eq!(Blocks::new(3, 16, 20, 4).dims, [1, 1, 1]);
