@@ -339,7 +339,7 @@ fn winograd_can_be_turned_off() {
     assert!(off.gpu_winograd(&x.shape).is_none());
     assert!(off.scratch_shapes(&x.shape).is_empty());
     // Strided and 1x1 convolutions never take the Winograd path, nor by default do
-    // convolutions of fewer than 64 channels.
+    // convolutions of fewer than 32 channels.
     let strided =
         Conv::new(random_tensor(&[7, 5, 3, 3, 3], 92), None, 2, 1).winograd_min_channels(1);
     assert!(strided.gpu_winograd(&x.shape).is_none());
@@ -352,10 +352,10 @@ fn winograd_can_be_turned_off() {
     assert_eq!(block(big.clone().winograd_block_bytes(1 << 20)), 12);
     assert_eq!(block(big.winograd_block_bytes(64 << 20)), 908);
     let w = |ic, oc| Conv::new(random_tensor(&[oc, ic, 3, 3, 3], 93), None, 1, 1);
-    let x64 = [64, 4, 4, 4];
-    assert!(w(64, 64).gpu_winograd(&x64).is_some());
-    assert!(w(64, 63).gpu_winograd(&x64).is_none());
-    assert!(w(63, 64).gpu_winograd(&[63, 4, 4, 4]).is_none());
+    let x32 = [32, 4, 4, 4];
+    assert!(w(32, 32).gpu_winograd(&x32).is_some());
+    assert!(w(32, 31).gpu_winograd(&x32).is_none());
+    assert!(w(31, 32).gpu_winograd(&[31, 4, 4, 4]).is_none());
     let (a, _) = common::run_both_on(common::ctx(), Op::new(op), std::slice::from_ref(&x));
     let (b, _) = common::run_both_on(common::ctx(), Op::new(off), &[x]);
     common::assert_close("winograd vs direct", &a, &b, 1e-5, RTOL);

@@ -79,12 +79,16 @@ pub fn parse_block_mib(v: &str) -> Result<usize, String> {
 }
 
 /// The fewest input and output channels for which the GPU runs Winograd by default. On
-/// llvmpipe a 3D tile costs about 1.2 µs per input channel (input transform), 0.9 µs
+/// llvmpipe a 3D tile cost about 1.2 µs per input channel (input transform), 0.9 µs
 /// per output channel (output transform) and 11 ns per channel pair (products), the
-/// direct kernel 70 ns per pair: Winograd pays from about 36 channels (`full`'s 128:
-/// 3.7 s against 9.4-13 s a conv; `small`'s 32: slower, 379 against 302 ms for the
-/// voxel branch).
-pub const MIN_CHANNELS: usize = 64;
+/// direct kernel 70 ns per pair, when this was 64 (`small`'s 32 channels were slower
+/// then: 379 against 302 ms for the voxel branch). Since the transforms moved to
+/// texel fetches and stores, `small`'s 32 pay: one 32 -> 32 conv on 64 x 64 x 8
+/// 232-242 ms against 320-357 ms direct, its voxel branch 556-629 ms against
+/// 744-829 ms, its image encoder unchanged (1 thread, 2026-12-24); the demo's labels
+/// stayed byte-identical. It costs `small` 28 MiB more planned device memory (30.8 ->
+/// 58.5 MiB: the transformed weights and the scratch textures).
+pub const MIN_CHANNELS: usize = 32;
 
 /// How a convolution's tiles go through the GPU.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
