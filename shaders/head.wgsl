@@ -58,6 +58,9 @@ override TEX: bool = false;
 // (stage_rows.wgsl `channels`): texel (voxel l of the slab) * CH / 4 + c4 holds
 // channels 4 c4 .. 4 c4 + 3, so one fetch serves four channels of a tap.
 override TEX4: bool = false;
+// With FTEX (TEX4 and J % 4 == 0) F_exp is staged in the same texture from texel
+// params.goff on, four coefficients a texel.
+override FTEX: bool = false;
 
 fn hw_at(i: u32) -> f32 { return hw[i >> 2u][i & 3u]; }
 fn lin_w(i: u32) -> f32 { return hw_at(i); }
@@ -324,7 +327,10 @@ fn main(th: Thread) {
                 for (var j4 = 0u; j4 < JN; j4 += 4u) {
                     // F_exp four coefficients a load where J % 4 == 0, else one.
                     var f = vec4<f32>(0.0);
-                    if (JN % 4u == 0u) {
+                    if (FTEX) {
+                        let t = params.goff + (e + n * JN + j4) / 4u;
+                        f = textureLoad(feats_t, scratch_at(t), 0);
+                    } else if (JN % 4u == 0u) {
                         f = f_exp4[(e + n * JN + j4) / 4u];
                     } else {
                         for (var q = 0u; q < min(4u, JN - j4); q++) {

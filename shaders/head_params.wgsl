@@ -11,6 +11,8 @@ struct Params {
     // head.wgsl's launch: blocks bx0 .. bx0 + nbx along x; with TEX, F_fused's
     // x-slices fx0 .. fx0 + sx staged in the scratch texture.
     bx0: u32, nbx: u32, fx0: u32, sx: u32,
+    // head.wgsl with FTEX: F_exp staged in the scratch texture from texel goff on.
+    goff: u32, pad0: u32, pad1: u32, pad2: u32,
 }
 
 // Output voxel a lies in tile (a + o) / TILE along an axis of offset o.

@@ -8,7 +8,8 @@
 #include "common.wgsl"
 #dtype XT 1
 
-struct Params { rows: u32, len: u32, stride: u32, src0: u32 }
+// dst0: the first texel written (main).
+struct Params { rows: u32, len: u32, stride: u32, src0: u32, dst0: u32, pad0: u32, pad1: u32, pad2: u32 }
 
 @group(0) @binding(0) var<uniform> params: Params;
 @group(0) @binding(1) var<storage, read> x: array<XT>;
@@ -26,7 +27,7 @@ fn main(th: Thread) {
             v[q] = f32(x[params.src0 + (l / params.len) * params.stride + l % params.len]);
         }
     }
-    textureStore(staged, scratch_at(i), v);
+    textureStore(staged, scratch_at(params.dst0 + i), v);
 }
 
 @compute @workgroup_size(WG)

@@ -17,8 +17,8 @@ use bytemuck::{Pod, Zeroable};
 use super::contract::{InputDtype, InputMeta, Launches, OpKernel, OutputMeta};
 use super::gaussian::GAUSSIAN_LEN;
 use super::launch::{
-    const_f32, stage_row_quads, stage_rows, Bind, DeviceCaps, Launch, ScratchTex, TensorDesc,
-    STAGE_TEXELS, UNIFORM_ARRAY_FLOATS,
+    const_f32, stage_row_quads, stage_rows, stage_rows_at, Bind, DeviceCaps, Launch, ScratchTex,
+    TensorDesc, STAGE_TEXELS, UNIFORM_ARRAY_FLOATS,
 };
 use super::sh::{rotation, sh_basis_into};
 use super::upsample::{blend, source};
@@ -83,6 +83,9 @@ struct Params {
     nbx: u32,
     fx0: u32,
     sx: u32,
+    /// With `FTEX`: F_exp staged in the scratch texture from this texel on.
+    goff: u32,
+    _pad: [u32; 3],
 }
 
 /// The most floats of F_fused the head stages in the scratch texture at once
@@ -253,15 +256,17 @@ impl Blocks {
 }
 
 impl HeadSplat {
-    /// head.wgsl over the blocks `params` names; `texels`: reading F_fused's slab
-    /// from the scratch texture (`TEX`).
+    /// head.wgsl over the blocks `params` names, `hw` its uniform array; `texels`:
+    /// reading F_fused's slab from the scratch texture (`TEX`), and F_exp there too
+    /// with `f_exp_tex` (`FTEX`).
     fn main_launch(
         &self,
         params: &Params,
         f: &[usize],
         blocks: &Blocks,
-        hw: &[f32],
+        hw: &Bind,
         texels: Option<u64>,
+        f_exp_tex: bool,
     ) -> Launch {
         let nb = [params.nbx, params.blocks[1], params.blocks[2]].map(|v| v as usize);
         let logits = |o: usize| Bind::output_or_unused(self.keep_logits, o, 0);
@@ -277,7 +282,7 @@ impl HeadSplat {
             .bind(Bind::Output { output: 1, part: 0 })
             .bind(Bind::Output { output: 1, part: 0 })
             .bind(Bind::Input { input: 2, part: 0 })
-            .bind(const_f32(hw))
+            .bind(hw.clone())
             .bind(Bind::Output { output: 0, part: 0 })
             .bind(logits(2))
             .bind(logits(3))
@@ -289,6 +294,7 @@ impl HeadSplat {
             })
             .constant("TEX", texels.is_some() as u8 as f64)
             .constant("TEX4", (texels.is_some() && quads(f[0])) as u8 as f64)
+            .constant("FTEX", f_exp_tex as u8 as f64)
             .threads((nb[0] * nb[1] * nb[2]) as u64)
     }
 
@@ -536,6 +542,8 @@ impl OpKernel for HeadSplat {
             nbx: nb[0] as u32,
             fx0: 0,
             sx: f[1] as u32,
+            goff: 0,
+            _pad: [0; 3],
         };
         // head.wgsl's uniform array: lin_w [N, C], norm_w [C], norm_b [C], lin_b [N]
         // (N * C + 2C + N <= 8736 floats at the largest C and N).
@@ -545,14 +553,27 @@ impl OpKernel for HeadSplat {
         hw.extend_from_slice(&self.norm_bias);
         hw.extend_from_slice(&self.linear_bias);
         hw.resize(UNIFORM_ARRAY_FLOATS, 0.0);
+        // One constant for every slab's launch (the executor uploads it once).
+        let hw = const_f32(&hw);
         let bin = Launch::new("head_bin.wgsl", "bin", &params)
             .bind(Bind::Input { input: 1, part: 0 })
             .bind(Bind::Output { output: 1, part: 0 })
             .threads((t[0] * t[1] * t[2]).max(k) as u64);
         // F_fused staged in x-slabs in the scratch texture (one slab for `small`),
-        // unless one block's taps would not fit.
+        // unless one block's taps would not fit. Where F_fused's channels and F_exp's
+        // coefficients come in fours, F_exp is staged once after the largest slab
+        // (FTEX): its rows are then texel fetches, not storage loads, which on
+        // llvmpipe loop over the lanes (`small`'s head 1.08-1.11 s -> 0.91-0.92 s at 1
+        // thread, `full`'s 7.2 -> 6.8 s).
         let slice = f[0] * f[2] * f[3];
-        let max_slices = self.stage_floats / slice;
+        let f_exp_floats = k * self.classes * self.coeffs();
+        let f_exp_tex = self.with_gaussians
+            && quads(f[0])
+            && self.coeffs().is_multiple_of(4)
+            && f_exp_floats > 0
+            && f_exp_floats < self.stage_floats;
+        let budget = self.stage_floats - if f_exp_tex { f_exp_floats } else { 0 };
+        let max_slices = budget / slice;
         let slabs = x_slabs(
             nb[0],
             blocks.dims[0],
@@ -564,15 +585,25 @@ impl OpKernel for HeadSplat {
         );
         let mut launches = vec![bin];
         let Some(slabs) = slabs else {
-            launches.push(self.main_launch(&params, f, &blocks, &hw, None));
+            launches.push(self.main_launch(&params, f, &blocks, &hw, None, false));
             return Ok(launches);
         };
+        // F_exp after the texels of the largest slab.
+        let widest = slabs.iter().map(|s| s.3).max().unwrap_or(0);
+        let goff = (widest * slice).div_ceil(4) as u64;
+        let mut f_exp_end = 0;
+        if f_exp_tex {
+            let (stage, end) = stage_rows_at(2, 0, [1, f_exp_floats, 0, 0], goff);
+            launches.push(stage);
+            f_exp_end = end;
+        }
         for (bx0, nbx, fx0, sx) in slabs {
             let p = Params {
                 bx0: bx0 as u32,
                 nbx: nbx as u32,
                 fx0: fx0 as u32,
                 sx: sx as u32,
+                goff: goff as u32,
                 ..params
             };
             let yz = f[2] * f[3];
@@ -584,7 +615,8 @@ impl OpKernel for HeadSplat {
                 stage_rows(0, 0, rows)
             };
             launches.push(stage);
-            launches.push(self.main_launch(&p, f, &blocks, &hw, Some(texels)));
+            let texels = texels.max(f_exp_end);
+            launches.push(self.main_launch(&p, f, &blocks, &hw, Some(texels), f_exp_tex));
         }
         Ok(launches)
     }

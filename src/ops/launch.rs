@@ -175,13 +175,21 @@ struct StageRowsParams {
     len: u32,
     stride: u32,
     src0: u32,
+    dst0: u32,
+    _pad: [u32; 3],
 }
 
 /// A launch of shaders/stage_rows.wgsl: `rows` runs of `len` values of part `part` of
 /// input `input`, `stride` apart from value `src0`, into the scratch texture as they
 /// lie (4 values a texel, rows one after another); with the texels it fills.
 pub fn stage_rows(input: usize, part: usize, rows: [usize; 4]) -> (Launch, u64) {
-    stage_rows_entry("main", input, part, rows)
+    stage_rows_entry("main", input, part, rows, 0)
+}
+
+/// [`stage_rows`] into the scratch texture from texel `dst0` on (the texels before it
+/// are left as they are); the texels returned count from texel 0.
+pub fn stage_rows_at(input: usize, part: usize, rows: [usize; 4], dst0: u64) -> (Launch, u64) {
+    stage_rows_entry("main", input, part, rows, dst0)
 }
 
 /// [`stage_rows`] four rows at a time (stage_rows.wgsl `channels`): texel `t` holds
@@ -189,7 +197,7 @@ pub fn stage_rows(input: usize, part: usize, rows: [usize; 4]) -> (Launch, u64) 
 /// multiple of 4 (the same texels as [`stage_rows`]).
 pub fn stage_row_quads(input: usize, part: usize, rows: [usize; 4]) -> (Launch, u64) {
     debug_assert!(rows[0].is_multiple_of(4));
-    stage_rows_entry("channels", input, part, rows)
+    stage_rows_entry("channels", input, part, rows, 0)
 }
 
 fn stage_rows_entry(
@@ -197,14 +205,18 @@ fn stage_rows_entry(
     input: usize,
     part: usize,
     [rows, len, stride, src0]: [usize; 4],
+    dst0: u64,
 ) -> (Launch, u64) {
     let params = StageRowsParams {
         rows: rows as u32,
         len: len as u32,
         stride: stride as u32,
         src0: src0 as u32,
+        dst0: dst0 as u32,
+        _pad: [0; 3],
     };
-    let texels = (rows * len).div_ceil(4) as u64;
+    let staged = (rows * len).div_ceil(4) as u64;
+    let texels = dst0 + staged;
     let launch = Launch::new("stage_rows.wgsl", entry, &params)
         .bind(Bind::Input { input, part })
         .bind(Bind::Scratch {
@@ -212,7 +224,7 @@ fn stage_rows_entry(
             texels,
             write: true,
         })
-        .threads(texels);
+        .threads(staged);
     (launch, texels)
 }
 
