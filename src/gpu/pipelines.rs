@@ -22,15 +22,17 @@ use super::shaders::{self, ShaderError};
 /// The runtime checks naga compiles into our kernels: all of wgpu's but the loop bound.
 ///
 /// That bound gives every loop an iteration counter (two u32s, decremented and tested
-/// each iteration) so that no loop can run forever. On llvmpipe its cost is large: it is
-/// a second exit of every loop, which also keeps Mesa from unrolling short counted loops
-/// and from promoting the arrays they index to registers. Without it `small`'s frame took
-/// 14 % less time and `full`'s 9 % (1 thread, 2026-12-24; README "Measured").
+/// each iteration) so that no loop can run forever. On llvmpipe it is a second exit of
+/// every loop, which also keeps Mesa from unrolling short counted loops and from
+/// promoting the arrays they index to registers: without it `small`'s head took 1.46-1.86
+/// s instead of 1.91-2.25 s (1 thread, three alternated pairs, 2026-12-24; README
+/// "Measured"), while the convolutions barely moved.
 ///
 /// Every loop in shaders/ ends without it: each is a `for` over a `u32` counter that
 /// starts at a value, steps up by a constant (`++` or `+= 4u`) and stops at a bound, or
-/// a reviewed `while` whose counter only falls (tests/shaders.rs `every_shader_loop_ends` checks both on
-/// every shader file). Bounds checks, integer division checks and the rest stay on.
+/// a reviewed `while` whose counter only falls (tests/shaders.rs
+/// `every_shader_loop_ends` checks both on every shader file). Bounds checks, integer
+/// division checks and the rest stay on.
 pub fn runtime_checks() -> wgpu::ShaderRuntimeChecks {
     wgpu::ShaderRuntimeChecks {
         force_loop_bounding: false,
