@@ -4,11 +4,11 @@
 // x-slab of F_fused this way (rows: channels; len: the slab's sx * Y * Z values), or
 // with `channels` four rows at a time: texel t holds element e = t / (rows / 4) of
 // rows 4 g .. 4 g + 3, g = t % (rows / 4) (rows a multiple of 4), so that the head
-// fetches four channels of one voxel at once.
+// fetches four channels of one voxel at once. Both write from texel dst0 on (the
+// head stages F_exp after its widest slab).
 #include "common.wgsl"
 #dtype XT 1
 
-// dst0: the first texel written (main).
 struct Params { rows: u32, len: u32, stride: u32, src0: u32, dst0: u32, pad0: u32, pad1: u32, pad2: u32 }
 
 @group(0) @binding(0) var<uniform> params: Params;
@@ -41,5 +41,5 @@ fn channels(th: Thread) {
     for (var q = 0u; q < 4u; q++) {
         v[q] = f32(x[params.src0 + (r + q) * params.stride + e]);
     }
-    textureStore(staged, scratch_at(i), v);
+    textureStore(staged, scratch_at(params.dst0 + i), v);
 }

@@ -102,8 +102,8 @@ fn code_lines(src: &str) -> Vec<&str> {
         .collect()
 }
 
-/// Why a `for (...)` header (the text between its parentheses) might not end, or
-/// `None` with its counter's name: it must be `var n = init; n < bound; n++` or
+/// The counter of a `for (...)` header (the text between its parentheses), or why the
+/// loop might not end: it must be `var n = init; n < bound; n++` or
 /// `n += <constant>u`.
 fn counted_loop(header: &str) -> Result<String, String> {
     let parts: Vec<&str> = header.split(';').map(str::trim).collect();
@@ -169,7 +169,7 @@ fn assigns(line: &str, name: &str) -> bool {
 
 /// naga's loop bound is off for our kernels (gpu::pipelines::runtime_checks), so every
 /// loop must end by its form: a `for` over a counter stepped up by a constant to a
-/// bound and assigned nowhere else in its file, or a reviewed `while`; no `loop`.
+/// bound and assigned nowhere in its body, or a reviewed `while`; no `loop`.
 #[test]
 fn every_shader_loop_ends() {
     let mut problems = Vec::new();

@@ -591,12 +591,13 @@ impl OpKernel for HeadSplat {
         // F_exp after the texels of the largest slab.
         let widest = slabs.iter().map(|s| s.3).max().unwrap_or(0);
         let goff = (widest * slice).div_ceil(4) as u64;
-        let mut f_exp_end = 0;
-        if f_exp_tex {
+        let f_exp_end = if f_exp_tex {
             let (stage, end) = stage_rows_at(2, 0, [1, f_exp_floats, 0, 0], goff);
             launches.push(stage);
-            f_exp_end = end;
-        }
+            end
+        } else {
+            0
+        };
         for (bx0, nbx, fx0, sx) in slabs {
             let p = Params {
                 bx0: bx0 as u32,
